@@ -1,0 +1,50 @@
+"""Where each stage writes. One root (``--data-root``, else ``$AKGVP_DATA``, else ``./data``).
+
+Layout: ``<root>/<world>/<profile>/{scenes,features,graphs,episodes}/...``; runs under ``runs/``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+
+def data_root(explicit: str | Path | None = None) -> Path:
+    """The data root: ``explicit`` if given, else ``$AKGVP_DATA``, else ``./data``."""
+    return Path(explicit or os.environ.get("AKGVP_DATA") or "data")
+
+
+@dataclass(frozen=True)
+class WorldPaths:
+    """Folders of one world (``synthetic`` / ``thor`` / ``savn``) at one profile."""
+
+    root: Path
+    world: str
+    profile: str
+
+    @property
+    def base(self) -> Path:
+        return self.root / self.world / self.profile
+
+    @property
+    def scenes(self) -> Path:
+        return self.base / "scenes"
+
+    def scene(self, name: str) -> Path:
+        return self.scenes / name
+
+    def features(self, encoder_tag: str) -> Path:
+        """Feature store of one encoder, e.g. ``features/clip-rn50@random-init``."""
+        return self.base / "features" / encoder_tag
+
+    def graphs(self, encoder_tag: str) -> Path:
+        return self.base / "graphs" / encoder_tag
+
+    @property
+    def episodes(self) -> Path:
+        return self.base / "episodes"
+
+
+def world_paths(world: str = "synthetic", profile: str = "demo", root: str | Path | None = None) -> WorldPaths:
+    return WorldPaths(data_root(root), world, profile)

@@ -1,0 +1,142 @@
+"""The navigator interface and registry.
+
+Every navigator maps a batch of observations and its recurrent state to action logits and a
+value. State is a ``dict[str, Tensor]`` of batch-first tensors; rows whose episode just started
+(``obs.episode_start``) are re-initialised by :meth:`Navigator.forward` from
+:meth:`Navigator.initial_state`, so rollouts never have to know what a navigator remembers.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, fields
+from typing import ClassVar
+
+import torch
+from pydantic import BaseModel, ConfigDict
+from torch import Tensor, nn
+
+State = dict[str, Tensor]
+
+
+@dataclass
+class Obs:
+    """One step of observations for a batch of B episodes (all torch tensors, batch first)."""
+
+    #: ``(B, C, 7, 7)`` float32 image feature f_img from the (frozen) encoder's store.
+    f_img: Tensor
+    #: ``(B, D)`` float32 object feature f_obj of each episode's target (CLIP text: D=1024; one-hot: D=22).
+    f_obj: Tensor
+    #: ``(B,)`` int64 target category index into CATEGORIES.
+    target: Tensor
+    #: ``(B,)`` int64 previous action, -1 at the first step of an episode.
+    prev_action: Tensor
+    #: ``(B,)`` int64 room type index into ROOM_TYPES.
+    room_type: Tensor
+    #: ``(B, 22)`` bool goal categories visible in the current view (ground-truth detector).
+    visible: Tensor
+    #: ``(B, D)`` float32 f_(x_t,z_t) of the current view only (eq. 1 without the view average).
+    view_feature: Tensor
+    #: ``(B,)`` bool the current view sees at least one goal object (else view_feature is 0).
+    view_has_object: Tensor
+    #: ``(B,)`` bool this is the first step of a new episode.
+    episode_start: Tensor
+    #: Optional ``(B, H, W, 3)`` uint8 frames, only for navigators with an unfrozen encoder.
+    frames: Tensor | None = None
+
+    @property
+    def batch_size(self) -> int:
+        return self.target.shape[0]
+
+    def index(self, rows: Tensor) -> Obs:
+        """The sub-batch of ``rows``."""
+        return Obs(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[rows]) for f in fields(self)})
+
+
+@dataclass
+class NavOutput:
+    """``logits (B, 6)``, ``value (B,)``, the next recurrent ``state`` and optional diagnostics."""
+
+    logits: Tensor
+    value: Tensor
+    state: State
+    info: dict[str, Tensor] | None = None
+
+
+@dataclass(frozen=True)
+class InputDims:
+    """Shapes a navigator is built for, read from the feature store and the graph artifacts."""
+
+    img_channels: int = 2048
+    obj_dim: int = 1024
+    n_categories: int = 22
+    n_room_types: int = 4
+    n_actions: int = 6
+
+
+class NavigatorOptions(BaseModel):
+    """Base of each navigator's options (pydantic, unknown keys rejected)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Navigator(nn.Module, abc.ABC):
+    """Base class: subclasses implement :meth:`initial_state` and :meth:`step`."""
+
+    name: ClassVar[str] = ""
+    Options: ClassVar[type[NavigatorOptions]] = NavigatorOptions
+
+    @abc.abstractmethod
+    def initial_state(self, obs: Obs) -> State:
+        """Fresh recurrent state for every row of ``obs`` (room type and target are known)."""
+
+    @abc.abstractmethod
+    def step(self, obs: Obs, state: State) -> NavOutput:
+        """One decision for every row."""
+
+    def forward(self, obs: Obs, state: State | None) -> NavOutput:
+        if state is None:
+            state = self.initial_state(obs)
+        elif bool(obs.episode_start.any()):
+            fresh = self.initial_state(obs)
+            m = obs.episode_start
+            state = {k: torch.where(m.view(-1, *([1] * (v.dim() - 1))), fresh[k], v) for k, v in state.items()}
+        return self.step(obs, state)
+
+
+_REGISTRY: dict[str, type[Navigator]] = {}
+
+
+def register_navigator(cls: type[Navigator]) -> type[Navigator]:
+    """Class decorator: make ``cls`` creatable by ``cls.name`` from specs."""
+    if not cls.name:
+        raise ValueError(f"{cls.__name__} has no name")
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def navigator_names() -> list[str]:
+    _import_builtin()
+    return sorted(_REGISTRY)
+
+
+def create_navigator(name: str, dims: InputDims, options: dict | None = None, **context) -> Navigator:
+    """Build the navigator ``name`` with validated ``options``; ``context`` carries artifacts
+    some navigators need (``graphs=`` knowledge graphs, ``priors=`` co-occurrence priors, ...)."""
+    from ..errors import InputError
+
+    _import_builtin()
+    if name not in _REGISTRY:
+        raise InputError(None, "navigator", f"one of {sorted(_REGISTRY)}", name)
+    cls = _REGISTRY[name]
+    opts = cls.Options.model_validate(options or {})
+    return cls(dims, opts, **context)
+
+
+def _import_builtin() -> None:
+    import importlib
+    import importlib.util
+
+    for mod in ("akgvp.policy.akgvp", "akgvp.policy.baselines"):
+        if importlib.util.find_spec(mod) is not None:
+            importlib.import_module(mod)

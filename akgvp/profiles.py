@@ -1,0 +1,78 @@
+"""The three scales of one experiment: ``tiny`` (tests), ``demo`` (a laptop CPU), ``paper-size``.
+
+A profile fixes the world (which scenes, grid, image size) and the default evaluation sizes.
+Budgets of training live in the experiment specs, not here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .constants import ROOM_TYPES, scene_name
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One scale of the world."""
+
+    name: str
+    #: Scene numbers (1..30 within each room type) of the training split.
+    train: tuple[int, ...]
+    #: Scene numbers of the validation split (odd 21..29 in the public lists).
+    val: tuple[int, ...]
+    #: Scene numbers of the test split (even 22..30 in the public lists).
+    test: tuple[int, ...]
+    #: Grid interval in metres (0.5 as the paper's text states; 0.25 as the public offline data).
+    grid_size: float
+    #: Side of the square RGB frames, pixels.
+    image_size: int
+    #: Multiplier on the synthetic rooms' sizes (smaller rooms = fewer states).
+    room_scale: float
+    #: Encoder architecture scale: "full" = the paper's RN50, "tiny" = a narrow net of the same classes.
+    encoder_scale: str
+    #: Fixed evaluation episodes per room type, test split.
+    test_episodes_per_type: int
+    #: Fixed evaluation episodes per room type, validation split.
+    val_episodes_per_type: int
+
+    def scenes(self, split: str, room_types: tuple[str, ...] = ROOM_TYPES) -> list[str]:
+        """Scene names of ``split`` ("train" | "val" | "test"), room types in order."""
+        numbers = {"train": self.train, "val": self.val, "test": self.test}[split]
+        return [scene_name(rt, n) for rt in room_types for n in numbers]
+
+    def all_scenes(self) -> list[str]:
+        return [s for split in ("train", "val", "test") for s in self.scenes(split)]
+
+    def split_of(self, name: str) -> str:
+        for split in ("train", "val", "test"):
+            if name in self.scenes(split):
+                return split
+        raise KeyError(name)
+
+
+PROFILES: dict[str, Profile] = {
+    "tiny": Profile(
+        name="tiny", train=(1, 2), val=(21,), test=(22,), grid_size=0.5, image_size=64,
+        room_scale=0.6, encoder_scale="tiny", test_episodes_per_type=8, val_episodes_per_type=4,
+    ),
+    "demo": Profile(
+        name="demo", train=tuple(range(1, 9)), val=(21, 23), test=(22, 24), grid_size=0.5,
+        image_size=224, room_scale=1.0, encoder_scale="full", test_episodes_per_type=250,
+        val_episodes_per_type=50,
+    ),
+    "paper-size": Profile(
+        name="paper-size", train=tuple(range(1, 21)), val=(21, 23, 25, 27, 29),
+        test=(22, 24, 26, 28, 30), grid_size=0.25, image_size=224, room_scale=1.0,
+        encoder_scale="full", test_episodes_per_type=250, val_episodes_per_type=50,
+    ),
+}
+PROFILES["paper"] = PROFILES["paper-size"]
+
+
+def get_profile(name: str) -> Profile:
+    """The profile called ``name``; an unknown name is an :class:`~akgvp.errors.InputError`."""
+    from .errors import InputError
+
+    if name not in PROFILES:
+        raise InputError(None, "profile", f"one of {sorted(PROFILES)}", name)
+    return PROFILES[name]
