@@ -1,0 +1,81 @@
+"""The configuration of one run (one table cell of one seed): world, encoder, graph, navigator,
+training, evaluation. Experiment specs (:mod:`akgvp.spec`) expand into these."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..envs.config import RewardConfig
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class EncoderConfig(_Model):
+    """Which aligned encoder produced the features (paper III-A, Table III)."""
+
+    name: Literal["clip-rn50", "imagenet-rn50"] = Field("clip-rn50", description="Encoder registry name.")
+    weights: str = Field("openai", description="Weights tag ('openai', 'IMAGENET1K_V2'), a local file path, or 'random-init' (stamped everywhere).")
+    frozen: bool = Field(True, description="Frozen encoder (features read from the store); False trains the trunk in the loop (Table III 'frozen: no').")
+
+
+class GraphConfig(_Model):
+    """Knowledge-graph construction (paper III-B)."""
+
+    zones: int = Field(8, ge=2, description="M, number of K-means zones per room (HOZ uses 8).")
+    epsilon: float = Field(0.5, gt=0, description="epsilon of eq. 3, Manhattan distance (m) for zone adjacency.")
+
+
+class NavigatorConfig(_Model):
+    """The navigator, by registry name, with its own options model."""
+
+    name: str = Field("akgvp-base", description="Navigator registry name (see `akgvp.policy.navigator_names()`).")
+    options: dict = Field(default_factory=dict, description="Options validated by the navigator's own Options model.")
+
+
+class TrainConfig(_Model):
+    """A3C training (paper IV-A; released code's values where the paper is silent)."""
+
+    total_steps: int = Field(200_000, ge=1, description="Budget in environment steps, summed over workers.")
+    workers: int = Field(2, ge=1, description="Asynchronous A3C workers (processes).")
+    envs_per_worker: int = Field(16, ge=1, description="Episodes each worker steps at once with the vectorized env.")
+    rollout: int = Field(30, ge=1, description="n-step rollout length per update (released code: num_steps 50 >= episode length).")
+    max_episode_steps: int = Field(30, ge=1, description="Episode length limit in training.")
+    lr: float = Field(1e-4, gt=0, description="Shared Adam learning rate.")
+    gamma: float = Field(0.99, description="Discount.")
+    gae_tau: float = Field(1.0, description="GAE lambda (released code: tau 1.0).")
+    entropy_coef: float = Field(0.01, description="Entropy bonus coefficient.")
+    value_coef: float = Field(0.5, description="Value-loss coefficient.")
+    grad_clip: float = Field(100.0, description="Gradient-norm clip.")
+    val_every: int = Field(50_000, ge=1, description="Validate on the val episodes every this many steps.")
+    checkpoint_every: int = Field(25_000, ge=1, description="Write an atomic checkpoint every this many steps.")
+    bf16: bool = Field(False, description="bf16 autocast for the navigator's forward/backward on CPU.")
+    zero_shot: bool = Field(False, description="Remove the 6 held-out categories from training targets (Table II).")
+    rewards: RewardConfig = Field(default_factory=RewardConfig, description="Reward settings.")
+
+
+class EvalConfig(_Model):
+    """Evaluation on the fixed episode lists."""
+
+    episodes: Literal["test", "val", "zeroshot-test"] = Field("test", description="Which fixed episode list.")
+    max_steps: int = Field(100, ge=1, description="Episode limit at evaluation.")
+    max_steps_living_room: int = Field(200, ge=1, description="Episode limit in living rooms.")
+    greedy: bool = Field(False, description="argmax actions instead of sampling (the released code samples).")
+    batch: int = Field(64, ge=1, description="Episodes stepped at once.")
+
+
+class RunConfig(_Model):
+    """Everything one run needs. ``seed`` is the only source of randomness."""
+
+    world: Literal["synthetic", "thor", "savn"] = Field("synthetic", description="Which world's scenes.")
+    profile: str = Field("demo", description="World scale: tiny | demo | paper-size.")
+    data_root: str | None = Field(None, description="Data root (default $AKGVP_DATA or ./data).")
+    encoder: EncoderConfig = Field(default_factory=EncoderConfig, description="Aligned encoder.")
+    graph: GraphConfig = Field(default_factory=GraphConfig, description="Knowledge graph.")
+    navigator: NavigatorConfig = Field(default_factory=NavigatorConfig, description="Navigator.")
+    train: TrainConfig = Field(default_factory=TrainConfig, description="Training.")
+    eval: EvalConfig = Field(default_factory=EvalConfig, description="Evaluation.")
+    seed: int = Field(0, description="Seed of everything in this run.")
