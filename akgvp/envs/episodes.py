@@ -1,0 +1,109 @@
+"""Fixed evaluation episodes: (scene, target, start state), saved as files every evaluation reads.
+
+The public protocol (identical lists in the AKGVP, HOZ and L-sTDE repos) uses 250 test episodes
+per room type; the start is a state at horizon 0 from which the target is not yet visible and
+can be reached. Targets are drawn uniformly among the categories present in the scene (the
+zero-shot list: among the 6 held-out categories present).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..constants import CATEGORIES, CATEGORY_INDEX, ROOM_TYPES
+from ..errors import InputError
+from ..io import atomic_write_json
+from ..scenes.contract import Scene
+from ..scenes.grid import split_state
+from ..seeding import rng
+
+SPLIT_FILES = {"val": "val.json", "test": "test.json", "zeroshot-test": "zeroshot-test.json"}
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One fixed episode. ``start`` is a local state of ``scene``; ``shortest`` is L* in moves."""
+
+    scene: str
+    target: str
+    start: int
+    shortest: int
+
+
+def start_candidates(scene: Scene, category: int) -> np.ndarray:
+    """States at horizon 0 from which ``category`` is reachable but not yet visible."""
+    d = np.asarray(scene.distances[:, category])
+    _, _, h = split_state(np.arange(scene.n_states))
+    return np.flatnonzero((h == 0) & (d > 0))
+
+
+def allowed_targets(scene: Scene, categories: tuple[str, ...] = CATEGORIES) -> list[int]:
+    """Category indices present in ``scene`` (among ``categories``) that have a start candidate."""
+    out = []
+    for c in categories:
+        ci = CATEGORY_INDEX[c]
+        if scene.categories_present[ci] and len(start_candidates(scene, ci)):
+            out.append(ci)
+    return out
+
+
+def sample_episodes(scenes: list[Scene], n_per_type: int, seed: int, split: str,
+                    categories: tuple[str, ...] = CATEGORIES) -> list[Episode]:
+    """``n_per_type`` episodes for each room type that has scenes, deterministic in ``seed``."""
+    episodes: list[Episode] = []
+    for room_type in ROOM_TYPES:
+        pool = [(s, allowed_targets(s, categories)) for s in scenes if s.room_type == room_type]
+        pool = [(s, t) for s, t in pool if t]
+        if not pool:
+            continue
+        g = rng(seed, "episodes", split, room_type)
+        for _ in range(n_per_type):
+            scene, targets = pool[g.integers(len(pool))]
+            c = int(targets[g.integers(len(targets))])
+            starts = start_candidates(scene, c)
+            start = int(starts[g.integers(len(starts))])
+            episodes.append(Episode(scene.name, CATEGORIES[c], start, int(scene.distances[start, c])))
+    return episodes
+
+
+def write_episodes(path: str | Path, episodes: list[Episode], header: dict) -> None:
+    """Write an episode list (JSON: a header and the episodes) atomically."""
+    atomic_write_json(path, {"header": header, "episodes": [asdict(e) for e in episodes]})
+
+
+def load_episodes(path: str | Path, scenes: dict[str, Scene] | None = None) -> list[Episode]:
+    """Read an episode list; with ``scenes``, check each episode against its scene."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "episodes", "an episode list (run `akgvp episodes build`)", "missing")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"line {e.lineno}", "valid JSON", e.msg) from None
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+        raise InputError(path, "episodes", "a list of episodes under key 'episodes'")
+    out = []
+    for i, e in enumerate(data["episodes"]):
+        if not isinstance(e, dict) or set(e) != {"scene", "target", "start", "shortest"}:
+            raise InputError(path, f"episodes[{i}]", "keys scene, target, start, shortest", e)
+        if e["target"] not in CATEGORY_INDEX:
+            raise InputError(path, f"episodes[{i}].target", "one of the 22 goal categories", e["target"])
+        ep = Episode(str(e["scene"]), e["target"], int(e["start"]), int(e["shortest"]))
+        if scenes is not None:
+            _check_episode(path, i, ep, scenes)
+        out.append(ep)
+    return out
+
+
+def _check_episode(path: Path, i: int, ep: Episode, scenes: dict[str, Scene]) -> None:
+    if ep.scene not in scenes:
+        raise InputError(path, f"episodes[{i}].scene", f"one of the world's scenes {sorted(scenes)}", ep.scene)
+    scene = scenes[ep.scene]
+    if not 0 <= ep.start < scene.n_states:
+        raise InputError(path, f"episodes[{i}].start", f"a state index in [0, {scene.n_states})", ep.start)
+    if int(scene.distances[ep.start, CATEGORY_INDEX[ep.target]]) != ep.shortest:
+        raise InputError(path, f"episodes[{i}].shortest", "the scene's shortest path (stale episode list?)", ep.shortest)

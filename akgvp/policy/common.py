@@ -1,0 +1,185 @@
+"""Shared building blocks of the LSTM navigators (AKGVP, the released variant, the baselines).
+
+Sources (``nuoxu/AKGVP`` ``models/AKGVP.py``, which is L-sTDE's model; ``utils/model_util.py``
+from ikostrikov's pytorch-a3c):
+
+- image reducer: ``conv1 = Conv2d(2048, 64, 1)`` + ReLU on the 7x7 CLIP map, weights scaled by
+  the ReLU gain, followed by dropout;
+- previous action: the released code embeds a 6-d action vector by ``Linear(6, 10)`` + ReLU
+  and tiles it over the 7x7 grid; the paper (III-C) says f_act is the one-hot previous action;
+- fusion: all inputs as 7x7 maps, concatenated on channels, ``pointwise = Conv2d(., 64, 1)``
+  + ReLU + dropout, flattened to 3136 and fed to ``nn.LSTM(3136, 512, 2)``;
+- heads: ``actor_linear = Linear(512, 6)`` (norm-column init 0.01), critic
+  ``Linear(512, 64) -> Linear(64, 1)`` (norm-column init 1.0), dropout ``0.25``
+  (``--dropout-rate`` default of the released parser);
+- total direct effect (L-sTDE): ``logits = (1 + s) fact - s counterfact``,
+  ``s = clamp(kappa - tau, -0.001, 0.8)``; counterfactual inputs are zeros / ones / uniform
+  random; in training they are zeroed with probability 0.5.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+#: Hidden size of the LSTM (released code ``--hidden-state-sz 512``).
+HIDDEN: int = 512
+#: Dropout of the released code (``--dropout-rate 0.25``).
+DROPOUT: float = 0.25
+#: Channels of the reduced image map (released ``conv1`` 2048 -> 64) and of the fused map.
+IMG_REDUCED: int = 64
+#: Width of the previous-action embedding (released ``embed_action = Linear(6, 10)``).
+ACT_EMBED: int = 10
+#: Side of the spatial feature maps.
+GRID: int = 7
+
+CounterfactualMode = Literal["zeros", "ones", "random"]
+
+
+def norm_col_init(weight: Tensor, std: float = 1.0) -> Tensor:
+    """Columns of unit norm scaled by ``std`` (pytorch-a3c ``norm_col_init``), shape as ``weight``."""
+    x = torch.randn_like(weight)
+    return x * (std / torch.sqrt(x.pow(2).sum(1, keepdim=True)))
+
+
+def weights_init(m: nn.Module) -> None:
+    """Uniform Glorot-style init of Conv/Linear weights, zero biases (pytorch-a3c ``weights_init``)."""
+    if isinstance(m, nn.Conv2d | nn.Linear):
+        w = m.weight.data
+        fan_in = w[0].numel()
+        fan_out = w.shape[0] * (w[0, 0].numel() if w.dim() > 2 else 1)
+        bound = math.sqrt(6.0 / (fan_in + fan_out))
+        w.uniform_(-bound, bound)
+        if m.bias is not None:
+            m.bias.data.fill_(0)
+
+
+class ImageReducer(nn.Module):
+    """f_img ``(B, C, 7, 7)`` -> ``(B, 64, 7, 7)`` by a trainable 1x1 conv + ReLU (released ``conv1``)."""
+
+    def __init__(self, in_channels: int = 2048, out_channels: int = IMG_REDUCED):
+        super().__init__()
+        self.conv = nn.Conv2d(in_channels, out_channels, 1)
+        weights_init(self.conv)
+        self.conv.weight.data.mul_(nn.init.calculate_gain("relu"))
+
+    def forward(self, f_img: Tensor) -> Tensor:
+        return F.relu(self.conv(f_img))
+
+
+def one_hot_action(prev_action: Tensor, n_actions: int = 6) -> Tensor:
+    """``(B,)`` int64 previous action (-1 = none yet) -> ``(B, n_actions)`` float one-hot (zeros for -1)."""
+    valid = prev_action >= 0
+    oh = F.one_hot(prev_action.clamp(min=0), n_actions).float()
+    return oh * valid.unsqueeze(1).float()
+
+
+class ActionEmbedding(nn.Module):
+    """f_act: previous action ``(B,)`` -> one-hot ``(B, 6)`` -> Linear(6, 10) + ReLU ``(B, 10)``."""
+
+    def __init__(self, n_actions: int = 6, dim: int = ACT_EMBED):
+        super().__init__()
+        self.n_actions = n_actions
+        self.linear = nn.Linear(n_actions, dim)
+        weights_init(self.linear)
+
+    def forward(self, prev_action: Tensor) -> Tensor:
+        return F.relu(self.linear(one_hot_action(prev_action, self.n_actions)))
+
+
+class VectorEmbedding(nn.Module):
+    """A ``(B, D)`` vector -> Linear(D, E) + ReLU ``(B, E)``, the way the released code embeds
+    its non-image inputs before tiling them over the 7x7 grid."""
+
+    def __init__(self, in_dim: int, dim: int):
+        super().__init__()
+        self.linear = nn.Linear(in_dim, dim)
+        weights_init(self.linear)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.relu(self.linear(x))
+
+
+def tile(x: Tensor, side: int = GRID) -> Tensor:
+    """``(B, E)`` -> ``(B, E, side, side)`` by repetition (released ``view(1, 10, 1, 1).repeat``)."""
+    return x[:, :, None, None].expand(-1, -1, side, side)
+
+
+class PointwiseFusion(nn.Module):
+    """Concatenated maps ``(B, K, 7, 7)`` -> 1x1 conv to 64 + ReLU + dropout -> ``(B, 3136)``
+    (released ``pointwise``; its input dropout on the image map is applied by the caller)."""
+
+    def __init__(self, in_channels: int, out_channels: int = IMG_REDUCED, dropout: float = DROPOUT):
+        super().__init__()
+        self.conv = nn.Conv2d(in_channels, out_channels, 1)
+        weights_init(self.conv)
+        self.dropout = nn.Dropout(dropout)
+        self.out_dim = out_channels * GRID * GRID
+
+    def forward(self, maps: Tensor) -> Tensor:
+        return self.dropout(F.relu(self.conv(maps))).flatten(1)
+
+
+class LSTMActorCritic(nn.Module):
+    """The low-level controller: ``x (B, I)`` + state ``h, c (B, L, 512)`` -> logits ``(B, 6)``,
+    value ``(B,)``, next state (released ``a3clstm``: ``nn.LSTM(I, 512, 2)``, linear actor,
+    two-layer critic)."""
+
+    def __init__(self, in_dim: int, hidden: int = HIDDEN, layers: int = 2, n_actions: int = 6):
+        super().__init__()
+        self.hidden, self.layers = hidden, layers
+        self.lstm = nn.LSTM(in_dim, hidden, layers)
+        for name, p in self.lstm.named_parameters():
+            if name.startswith("bias"):
+                p.data.fill_(0)
+        self.actor = nn.Linear(hidden, n_actions)
+        self.critic1 = nn.Linear(hidden, 64)
+        self.critic2 = nn.Linear(64, 1)
+        for lin, std in ((self.actor, 0.01), (self.critic1, 1.0), (self.critic2, 1.0)):
+            lin.weight.data = norm_col_init(lin.weight.data, std)
+            lin.bias.data.fill_(0)
+
+    def initial_state(self, batch: int, device: torch.device | None = None) -> dict[str, Tensor]:
+        """Zero ``h`` and ``c``, each ``(B, L, hidden)``."""
+        z = torch.zeros(batch, self.layers, self.hidden, device=device)
+        return {"h": z, "c": z.clone()}
+
+    def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Returns ``(logits (B, 6), value (B,), h', c')``."""
+        out, (h2, c2) = self.lstm(x.unsqueeze(0), (h.transpose(0, 1).contiguous(), c.transpose(0, 1).contiguous()))
+        y = out[0]
+        return self.actor(y), self.critic2(self.critic1(y)).squeeze(1), h2.transpose(0, 1), c2.transpose(0, 1)
+
+
+def tde_scale(kappa: Tensor, tau: float) -> Tensor:
+    """L-sTDE's scale ``s = clamp(kappa - tau, -0.001, 0.8)``, shape as ``kappa`` (B,)."""
+    return (kappa - tau).clamp(-0.001, 0.8)
+
+
+def tde_logits(fact: Tensor, counterfact: Tensor, s: Tensor | float) -> Tensor:
+    """Total direct effect ``(1 + s) fact - s counterfact`` for logits ``(B, A)``, ``s`` (B,) or scalar."""
+    if isinstance(s, Tensor) and s.dim() == 1:
+        s = s.unsqueeze(1)
+    return (1 + s) * fact - s * counterfact
+
+
+def counterfactual(x: Tensor, mode: CounterfactualMode, generator: torch.Generator | None = None) -> Tensor:
+    """The counterfactual replacement of an input: zeros, ones or uniform [0, 1) noise, shape as ``x``."""
+    if mode == "zeros":
+        return torch.zeros_like(x)
+    if mode == "ones":
+        return torch.ones_like(x)
+    if mode == "random":
+        return torch.rand(x.shape, generator=generator, dtype=x.dtype, device=x.device)
+    raise ValueError(f"counterfactual mode must be zeros|ones|random, got {mode!r}")
+
+
+def random_keep(batch: int, p_zero: float, device: torch.device | None = None) -> Tensor:
+    """``(B, 1, 1, 1)`` float mask, 0 with probability ``p_zero`` per row (released training-time
+    ``rand_zero``, drawn every step; per row here because a batch holds several episodes)."""
+    keep = (torch.rand(batch, device=device) >= p_zero).float()
+    return keep.view(batch, 1, 1, 1)

@@ -1,0 +1,137 @@
+"""The ObjectNav environments against hand-worked episodes on a toy scene."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from toys import toy_scene
+
+from akgvp.constants import CATEGORY_INDEX, ZERO_SHOT_HELD_OUT
+from akgvp.envs.config import RewardConfig
+from akgvp.envs.env import ObjectNavEnv
+from akgvp.envs.episodes import Episode, load_episodes, sample_episodes, write_episodes
+from akgvp.envs.vec import VecObjectNav
+from akgvp.errors import InputError
+from akgvp.scenes.world import World
+
+MOVE, LEFT, RIGHT, DOWN, UP, DONE = range(6)
+FRIDGE = CATEGORY_INDEX["Fridge"]
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World([toy_scene()])
+
+
+def fridge_episode(start=0):
+    # state 0 = (0, 0) heading 0 horizon 0; Fridge seen from x = 1.0 facing +x (heading 90).
+    return Episode("FloorPlan1", "Fridge", start, 4)
+
+
+def test_shortest_episode_succeeds_with_spl_one(world):
+    env = VecObjectNav(world, 1, episodes=[fridge_episode()], max_steps=100)
+    env.reset()
+    total = 0.0
+    for a in (RIGHT, RIGHT, MOVE, MOVE, DONE):
+        _, r, done, info = env.step(np.array([a]))
+        total += float(r[0])
+    assert done[0] and info["success"][0] and info["length"][0] == 5 and info["shortest"][0] == 4
+    assert total == pytest.approx(5.0 - 4 * 0.01)
+    assert env.finished
+
+
+def test_blocked_move_leaves_state_and_done_without_target_fails(world):
+    env = VecObjectNav(world, 1, episodes=[fridge_episode()], max_steps=100)
+    obs = env.reset()
+    s0 = obs.state[0]
+    obs, _, _, _ = env.step(np.array([RIGHT]))
+    obs, _, _, _ = env.step(np.array([RIGHT]))  # heading 90 (+x)
+    obs, _, _, _ = env.step(np.array([LEFT]))
+    obs, _, _, _ = env.step(np.array([LEFT]))
+    obs, _, _, _ = env.step(np.array([LEFT]))
+    obs, _, _, _ = env.step(np.array([LEFT]))  # heading 270 (-x): the wall
+    before = obs.state[0]
+    obs, r, done, _ = env.step(np.array([MOVE]))
+    assert obs.state[0] == before != s0 and not done[0] and r[0] == pytest.approx(-0.01)
+    obs, r, done, info = env.step(np.array([DONE]))
+    assert done[0] and not info["success"][0] and r[0] == pytest.approx(-0.01)
+    assert info["dts"][0] == pytest.approx(max(1.5 - 1.0, 0))
+
+
+def test_timeout_ends_episode_and_autoreset(world):
+    env = VecObjectNav(world, 2, max_steps=3, seed=1)
+    obs = env.reset()
+    assert obs.episode_start.all()
+    for _ in range(2):
+        obs, _, done, _ = env.step(np.array([LEFT, LEFT]))
+        assert not done.any() and not obs.episode_start.any()
+    obs, _, done, info = env.step(np.array([LEFT, LEFT]))
+    assert done.all() and (info["length"] == 3).all() and obs.episode_start.all() and (obs.t == 0).all()
+    assert (obs.prev_action == -1).all()
+
+
+def test_episode_list_runs_each_once(world):
+    eps = [fridge_episode(), fridge_episode(16), fridge_episode(32)]
+    eps = [Episode(e.scene, e.target, e.start, int(world.scenes[0].distances[e.start, FRIDGE])) for e in eps]
+    env = VecObjectNav(world, 2, episodes=eps, max_steps=2)
+    env.reset()
+    seen = []
+    while not env.finished:
+        _, _, done, info = env.step(np.array([LEFT, LEFT]))
+        seen += info["episode"][done].tolist()
+    assert sorted(seen) == [0, 1, 2]
+
+
+def test_training_sampler_is_seeded_and_respects_zero_shot(world):
+    def starts(seed, targets="all"):
+        env = VecObjectNav(world, 8, seed=seed, train_targets=targets)
+        o = env.reset()
+        return o.state.tolist(), o.target.tolist()
+
+    assert starts(3) == starts(3)
+    assert starts(3) != starts(4)
+    # toy has Fridge and Sink; neither is held out, so "seen" keeps both
+    assert set(starts(3, "seen")[1]) <= {FRIDGE, CATEGORY_INDEX["Sink"]}
+    assert not {CATEGORY_INDEX[c] for c in ZERO_SHOT_HELD_OUT} & set(starts(5, "seen")[1])
+
+
+def test_shaping_adds_move_bonus_and_progress(world):
+    cfg = RewardConfig(shaping=True)
+    env = VecObjectNav(world, 1, episodes=[fridge_episode()], max_steps=100, rewards=cfg)
+    env.reset()
+    _, r, _, _ = env.step(np.array([RIGHT]))  # distance 4 -> 3
+    assert r[0] == pytest.approx(-0.01 + 0.1)
+    env.step(np.array([RIGHT]))
+    _, r, _, _ = env.step(np.array([MOVE]))  # distance 2 -> 1, a successful MoveAhead
+    assert r[0] == pytest.approx(-0.01 + 0.01 + 0.1)
+
+
+def test_gymnasium_env_passes_checker_and_matches_vec():
+    env = ObjectNavEnv(toy_scene(), max_steps=10)
+    check_env(env, skip_render_check=True)
+    env.reset(options={"episode": fridge_episode()})
+    rewards = [env.step(a)[1] for a in (RIGHT, RIGHT, MOVE, MOVE)]
+    _, r, term, trunc, info = env.step(DONE)
+    assert term and not trunc and info["success"] and r == 5.0 and rewards == pytest.approx([-0.01] * 4)
+
+
+def test_episode_files_round_trip_and_reject_bad_input(tmp_path, world):
+    scene = world.scenes[0]
+    eps = sample_episodes([scene], 5, seed=0, split="test")
+    assert eps == sample_episodes([scene], 5, seed=0, split="test")
+    assert all(e.shortest > 0 and scene.pose(e.start)[3] == 0 for e in eps)
+    f = tmp_path / "test.json"
+    write_episodes(f, eps, {"seed": 0})
+    assert load_episodes(f, {scene.name: scene}) == eps
+    data = json.loads(f.read_text())
+    data["episodes"][2]["target"] = "Unicorn"
+    f.write_text(json.dumps(data))
+    with pytest.raises(InputError, match=r"test.json: episodes\[2\].target"):
+        load_episodes(f)
+    data["episodes"][2] = {**eps[2].__dict__, "shortest": 99}
+    f.write_text(json.dumps(data))
+    with pytest.raises(InputError, match="shortest"):
+        load_episodes(f, {scene.name: scene})
