@@ -1,0 +1,146 @@
+"""``akgvp graph build``: the four room-type knowledge graphs (continuous and discrete, full and
+zero-shot) of a world's training scenes, their manifest, pictures, and a zone summary."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..constants import CATEGORIES, ROOM_TYPES, ZERO_SHOT_HELD_OUT
+from ..errors import InputError
+from ..paths import world_paths
+from ..profiles import get_profile
+from ..scenes.world import World
+from .artifact import save_graphs
+from .build import BuildResult, build_graphs, dominant_categories, text_dominant
+from .observe import masked_detector
+
+
+def register(sub) -> None:
+    p = sub.add_parser("graph", help="knowledge graphs of the training scenes (paper III-B)")
+    gsub = p.add_subparsers(dest="graph_command", metavar="GRAPH_COMMAND", required=True)
+    b = gsub.add_parser("build", help="build the per-room-type zone graphs and their pictures")
+    b.add_argument("--profile", default="demo", help="world scale: tiny | demo | paper-size")
+    b.add_argument("--world", default="synthetic", help="world folder: synthetic | thor | savn")
+    b.add_argument("--data-root", default=None, help="data root (default $AKGVP_DATA or ./data)")
+    b.add_argument("--encoder", default="clip-rn50", help="encoder whose object features are used")
+    b.add_argument("--weights", default="random-init", help="encoder weights tag")
+    b.add_argument("--zones", type=int, default=8, help="M, K-means zones per room (HOZ: 8)")
+    b.add_argument("--epsilon", type=float, default=0.5, help="eq. 3 Manhattan threshold in metres")
+    b.add_argument("--seed", type=int, default=0, help="K-means seed")
+    b.add_argument("--out", default=None, help="output folder (default <data>/<world>/<profile>/graphs/<tag>)")
+    b.add_argument("--figures", default=None, help="picture folder (default reports/graph/<world>-<profile>/<tag>)")
+    b.add_argument("--no-figures", action="store_true", help="skip the pictures")
+    b.set_defaults(func=run_build)
+
+
+def encoder_tag(encoder: str, weights: str, scale: str) -> str:
+    """The feature-store folder name of an encoder, as ``Encoder.tag`` spells it
+    (``clip-rn50@random-init``, ``clip-rn50-tiny@random-init``), without building the model."""
+    stamp = weights
+    if importlib.util.find_spec("akgvp.encoders") is not None:
+        from ..encoders import ENCODERS
+        from ..encoders.base import resolve_weights
+
+        if encoder not in ENCODERS:
+            raise InputError(None, "encoder", f"one of {sorted(ENCODERS)}", encoder)
+        stamp = resolve_weights(weights, ENCODERS[encoder].tags, "see `akgvp features build --help`")[1]
+    suffix = "" if scale == "full" else f"-{scale}"
+    return f"{encoder}{suffix}@{stamp.replace(':', '-')}"
+
+
+def _object_features(store_dir: Path, encoder: str, weights: str, scale: str) -> tuple[np.ndarray, str]:
+    """``(22, D)`` object features and the weights stamp: the feature store's ``objects.npy``
+    (written by ``akgvp features build``), else the encoder's text features computed here."""
+    file = store_dir / "objects.npy"
+    if file.is_file():
+        try:
+            feats = np.load(file, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise InputError(file, "objects", "a (22, D) float32 .npy", str(e)) from None
+        if feats.ndim != 2 or feats.shape[0] != len(CATEGORIES) or not np.isfinite(feats).all():
+            raise InputError(file, "objects", f"finite ({len(CATEGORIES)}, D) features", feats.shape)
+        manifest = store_dir / "manifest.json"
+        try:
+            meta = json.loads(manifest.read_text()) if manifest.is_file() else {}
+        except json.JSONDecodeError as e:
+            raise InputError(manifest, f"line {e.lineno}", "valid JSON", e.msg) from None
+        stamp = (meta.get("encoder") or {}).get("weights_stamp") or "objects.npy sha256:" + hashlib.sha256(feats.tobytes()).hexdigest()[:16]
+        return feats.astype(np.float32), str(stamp)
+    if importlib.util.find_spec("akgvp.encoders") is None:
+        raise InputError(file, "object features", "a feature store (run `akgvp features build`)", "missing")
+    import torch
+
+    from ..encoders import create_encoder
+
+    model = create_encoder(encoder, weights, scale=scale)
+    with torch.no_grad():
+        feats = model.encode_categories(list(CATEGORIES))
+    return np.asarray(feats.float().cpu().numpy(), dtype=np.float32), str(model.weights_stamp)
+
+
+def _summary(kind: str, result: BuildResult, object_features: np.ndarray | None) -> None:
+    """Print which categories dominate each zone of each room type."""
+    for rt, kg in result.graphs.items():
+        print(f"[{kind}] {rt}: {len(kg.manifest['scenes'])} rooms, M={kg.n_zones}")
+        freq = np.asarray(kg.manifest["zone_category_frequency"])
+        near = text_dominant(kg.nodes, object_features) if object_features is not None else None
+        for m, top in enumerate(dominant_categories(freq)):
+            seen = ", ".join(f"{c} {s:.2f}" for c, s in top) or "(nothing seen)"
+            tail = f"   | nearest text: {', '.join(near[m])}" if near else ""
+            print(f"  zone {m}: {seen}{tail}")
+
+
+def _draw(kind: str, result: BuildResult, world: World, object_features, fig_dir: Path) -> list[Path]:
+    from .draw import draw_graph, draw_zones
+
+    out = []
+    by_name = {s.name: s for s in world.scenes}
+    for rt, kg in result.graphs.items():
+        rooms = result.rooms[rt][:3]
+        scenes = [by_name[r.scene] for r in rooms]
+        if kind == "continuous":
+            out.append(draw_zones(scenes, rooms, result.perms[rt][:3], fig_dir / f"zones-{rt}.png",
+                                  f"{rt}: zones (colour = aligned zone)"))
+        top = dominant_categories(np.asarray(kg.manifest["zone_category_frequency"]), k=2)
+        labels = [", ".join(c for c, _ in t) or "-" for t in top]
+        out.append(draw_graph(kg, labels, fig_dir / f"graph-{kind}-{rt}.png", f"{rt} ({kind}, M={kg.n_zones})"))
+    return out
+
+
+def run_build(args) -> int:
+    from rich.progress import Progress
+
+    profile = get_profile(args.profile)
+    paths = world_paths(args.world, profile.name, args.data_root)
+    world = World.open(paths.scenes, profile.scenes("train"))
+    tag = encoder_tag(args.encoder, args.weights, profile.encoder_scale)
+    obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, profile.encoder_scale)
+    out = Path(args.out) if args.out else paths.graphs(tag)
+    fig_dir = Path(args.figures) if args.figures else Path("reports") / "graph" / f"{args.world}-{profile.name}" / tag
+    common = {"encoder": tag, "weights_stamp": stamp, "world": args.world, "profile": profile.name,
+              "zones": args.zones, "epsilon": args.epsilon, "seed": args.seed,
+              "object_features_sha256": hashlib.sha256(obj.tobytes()).hexdigest()}
+    jobs = [(k, zs) for zs in (False, True) for k in ("continuous", "discrete")]
+    with Progress() as bar:
+        task = bar.add_task("graph build", total=len(jobs) * len(world.scenes))
+        for kind, zero_shot in jobs:
+            det = masked_detector(ZERO_SHOT_HELD_OUT) if zero_shot else None
+            result = build_graphs(world.scenes, obj, kind=kind, zones=args.zones, epsilon=args.epsilon,
+                                  seed=args.seed, detector=det, on_scene=lambda _n: bar.advance(task))
+            held = list(ZERO_SHOT_HELD_OUT) if zero_shot else []
+            save_graphs(out / "zeroshot" if zero_shot else out, result.graphs, kind, {**common, "held_out": held})
+            if not zero_shot:
+                bar.console.print(f"wrote {out / kind}")
+                _summary(kind, result, obj if kind == "continuous" else None)
+                if not args.no_figures:
+                    for f in _draw(kind, result, world, obj, fig_dir):
+                        bar.console.print(f"wrote {f}")
+    missing = [rt for rt in ROOM_TYPES if rt not in result.graphs]
+    if missing:
+        print(f"note: no training scenes of {missing}; the controller needs all four room types")
+    return 0
