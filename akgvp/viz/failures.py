@@ -75,3 +75,16 @@ def detect_failures(trace: EpisodeTrace, rules: FailureRules | None = None) -> l
         kind = "premature-stop" if actions[-1] == DONE else "timeout"
         found.append(Failure(kind, last, int(states[-1])))
     return sorted(found, key=lambda f: (f.step, f.kind))
+
+
+def marks(failures: list[Failure]) -> list[tuple[int, str]]:
+    """One mark per position: ``(a local state there, "stuck x2, premature-stop")`` in first-seen
+    order, so failures at the same spot share one marker and one label."""
+    by_pos: dict[int, dict[str, int]] = {}
+    state_of: dict[int, int] = {}
+    for f in failures:
+        p = int(split_state(f.state)[0])
+        state_of.setdefault(p, f.state)
+        kinds = by_pos.setdefault(p, {})
+        kinds[f.kind] = kinds.get(f.kind, 0) + 1
+    return [(state_of[p], ", ".join(k if n == 1 else f"{k} x{n}" for k, n in kinds.items())) for p, kinds in by_pos.items()]

@@ -1,7 +1,7 @@
 """The top-down map a recording or a figure draws on, with its metric -> pixel transform.
 
-The scene back end's renderer (:mod:`akgvp.scenes.topdown`) is used when it is installed;
-otherwise :func:`minimal_map` draws the walkable grid cells and the walls around them. Either way
+The scene contract's renderer (:func:`akgvp.scenes.topdown.render_topdown`) draws the map;
+:func:`minimal_map` is a fallback (walkable cells, walls, furniture) for trees without it. Either way
 everything else (objects, zones, graph, trajectory) is drawn on top in pixel coordinates.
 """
 
@@ -19,6 +19,9 @@ from ..scenes.grid import grid_cells
 FLOOR = (236, 233, 224)
 OUTSIDE = (120, 120, 125)
 WALL = (30, 30, 30)
+FURNITURE = (181, 155, 120)
+UNREACHABLE = (212, 207, 196)
+GEOMETRY_FORMAT = "akgvp-geometry/1"
 
 
 @dataclass(frozen=True)
@@ -45,11 +48,30 @@ class SceneMap:
         return c - half, 2 * half
 
 
-def _affine(positions: np.ndarray, grid: float, px_per_m: float, pad_m: float) -> np.ndarray:
-    """Map with +x to the right and +z up, ``pad_m`` metres of margin around the positions."""
-    x0, z0 = positions.min(0) - pad_m
-    z1 = positions[:, 1].max() + pad_m
-    return np.array([[px_per_m, 0.0, -x0 * px_per_m], [0.0, -px_per_m, z1 * px_per_m]])
+def _affine(lo: np.ndarray, hi: np.ndarray, px_per_m: float) -> np.ndarray:
+    """Map the metric box ``lo..hi`` (x, z) to pixels with +x to the right and +z up."""
+    return np.array([[px_per_m, 0.0, -lo[0] * px_per_m], [0.0, -px_per_m, hi[1] * px_per_m]])
+
+
+def _geometry(scene: Scene) -> dict | None:
+    """The back-end neutral geometry record ``scene.extra["geometry"]`` (synthetic scenes), if any."""
+    g = scene.extra.get("geometry") if isinstance(scene.extra, dict) else None
+    return g if isinstance(g, dict) and g.get("format") == GEOMETRY_FORMAT else None
+
+
+def _extent(scene: Scene, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Metric ``(lo, hi)`` (x, z) covering every grid cell and every object footprint, plus ``margin``."""
+    pos = np.asarray(scene.positions, dtype=np.float64)
+    half = scene.grid_size / 2
+    boxes = [(pos.min(0) - half, pos.max(0) + half)]
+    for o in scene.objects:
+        c, h = np.array([o.position[0], o.position[2]]), np.abs([o.size[0], o.size[2]]) / 2
+        boxes.append((c - h, c + h))
+    for x0, z0, x1, z1 in np.asarray((_geometry(scene) or {}).get("floor", []), dtype=np.float64).reshape(-1, 4):
+        boxes.append((np.array([x0, z0]), np.array([x1, z1])))
+    lo = np.min([b[0] for b in boxes], axis=0) - margin
+    hi = np.max([b[1] for b in boxes], axis=0) + margin
+    return lo, hi
 
 
 def _wall_segments(cells: np.ndarray) -> list[tuple[tuple[int, int], tuple[int, int]]]:
@@ -65,38 +87,69 @@ def _wall_segments(cells: np.ndarray) -> list[tuple[tuple[int, int], tuple[int, 
 
 
 def minimal_map(scene: Scene, target_px: int = 480) -> SceneMap:
-    """Walkable cells (light) and the walls around them (dark lines), about ``target_px`` wide.
+    """Walkable grid cells (light) and walls (dark lines), about ``target_px`` pixels wide.
 
-    Used when :mod:`akgvp.scenes.topdown` is not installed. Obstacles (furniture) show as holes
-    in the walkable grid, outlined like walls.
+    With a geometry record (synthetic scenes) the floor, furniture footprints and walls come from
+    it; otherwise the walls are the outline of the walkable cells (obstacles show as holes).
+    Used when :mod:`akgvp.scenes.topdown` is not installed.
     """
     pos = np.asarray(scene.positions, dtype=np.float64)
     grid = scene.grid_size
-    extent = pos.max(0) - pos.min(0) + 3 * grid
-    px = float(np.clip(target_px / max(extent.max(), 1e-6), 8, 400))
-    affine = _affine(pos, grid, px, 1.5 * grid)
+    lo, hi = _extent(scene, grid)
+    px = float(np.clip(target_px / max((hi - lo).max(), 1e-6), 8, 400))
+    affine = _affine(lo, hi, px)
     smap = SceneMap(np.zeros((1, 1, 3), np.uint8), affine)
-    w, h = np.ceil(extent * px).astype(int)
+    w, h = np.ceil((hi - lo) * px).astype(int)
     img = Image.new("RGB", (int(w), int(h)), OUTSIDE)
     draw = ImageDraw.Draw(img)
+    geometry = _geometry(scene)
+    for x0, z0, x1, z1 in np.asarray((geometry or {}).get("floor", []), dtype=np.float64).reshape(-1, 4):
+        (u0, v0), (u1, v1) = smap.to_pixel(np.array([[x0, z1], [x1, z0]]))
+        draw.rectangle([u0, v0, u1, v1], fill=UNREACHABLE)
     mins, sizes = smap.box(pos, np.full_like(pos, grid))
     for (u, v), (su, sv) in zip(mins, sizes, strict=True):
         draw.rectangle([u, v, u + su, v + sv], fill=FLOOR)
     width = max(2, round(px * grid / 12))
-    for a, b in _wall_segments(grid_cells(pos, grid)):
-        pa, pb = smap.to_pixel(np.array([a, b], dtype=np.float64) * grid / 2)
-        draw.line([tuple(pa), tuple(pb)], fill=WALL, width=width)
+    if geometry is not None:
+        _draw_geometry(draw, smap, geometry, width)
+    else:
+        for a, b in _wall_segments(grid_cells(pos, grid)):
+            pa, pb = smap.to_pixel(np.array([a, b], dtype=np.float64) * grid / 2)
+            draw.line([tuple(pa), tuple(pb)], fill=WALL, width=width)
     return SceneMap(np.asarray(img, dtype=np.uint8), affine)
 
 
+def _draw_geometry(draw: ImageDraw.ImageDraw, smap: SceneMap, g: dict, width: int) -> None:
+    """Furniture footprints (primitives owned by no goal object) and the walls of a geometry record
+    (``scene.extra["geometry"]``: ``walls (W, 4)`` x0 z0 x1 z1, ``boxes (B, 6)``, ``cylinders (C, 5)``)."""
+    boxes = np.asarray(g.get("boxes", []), dtype=np.float64).reshape(-1, 6)
+    cyl = np.asarray(g.get("cylinders", []), dtype=np.float64).reshape(-1, 5)
+    owner = np.asarray(g.get("owner", []), dtype=np.int64)
+    rects = np.concatenate([boxes[:, [0, 2, 3, 5]], np.stack([cyl[:, 0] - cyl[:, 2], cyl[:, 1] - cyl[:, 2],
+                                                            cyl[:, 0] + cyl[:, 2], cyl[:, 1] + cyl[:, 2]], 1)])
+    for i, (x0, z0, x1, z1) in enumerate(rects):
+        if i < len(owner) and owner[i] < 0:
+            (u0, v0), (u1, v1) = smap.to_pixel(np.array([[x0, z1], [x1, z0]]))
+            draw.rectangle([u0, v0, u1, v1], fill=FURNITURE, outline=(120, 95, 70))
+    for x0, z0, x1, z1 in np.asarray(g.get("walls", []), dtype=np.float64).reshape(-1, 4):
+        pa, pb = smap.to_pixel(np.array([[x0, z0], [x1, z1]]))
+        draw.line([tuple(pa), tuple(pb)], fill=WALL, width=width)
+
+
 def scene_map(scene: Scene) -> SceneMap:
-    """The back end's top-down render when :mod:`akgvp.scenes.topdown` exists, else :func:`minimal_map`."""
+    """The back end's top-down render (:func:`akgvp.scenes.topdown.render_topdown`, without its
+    object labels: recordings and figures label objects themselves) when it is installed, else
+    :func:`minimal_map`."""
     if importlib.util.find_spec("akgvp.scenes.topdown") is None:
         return minimal_map(scene)
-    return _from_topdown(scene)
+    from ..scenes.topdown import render_topdown
+
+    image, tf = render_topdown(scene, labels=False)
+    return SceneMap(np.asarray(image, dtype=np.uint8), affine_of(tf))
 
 
-def _from_topdown(scene: Scene) -> SceneMap:
-    from ..scenes import topdown
-
-    return minimal_map(scene) if not hasattr(topdown, "render_topdown") else SceneMap(*topdown.render_topdown(scene))
+def affine_of(tf) -> np.ndarray:
+    """``(2, 3)`` affine of a :class:`akgvp.scenes.topdown.MapTransform`
+    (``col = (x - x0) * scale + margin``, ``row = (z1 - z) * scale + margin``)."""
+    s, m = float(tf.scale), float(tf.margin)
+    return np.array([[s, 0.0, m - float(tf.x0) * s], [0.0, -s, float(tf.z1) * s + m]])
