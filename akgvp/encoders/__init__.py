@@ -1,1 +1,32 @@
-"""akgvp.encoders"""
+"""Aligned encoders (paper III-A) and the feature store they fill.
+
+``create_encoder(name, weights, scale)`` builds one by its spec name; ``store.FeatureStore``
+reads the per-scene features that ``akgvp features build`` writes.
+"""
+
+from __future__ import annotations
+
+from ..errors import InputError
+from .base import RANDOM_INIT, SCALES, Encoder
+from .clip import ClipRN50Encoder
+from .imagenet import ImageNetRN50Encoder
+
+ENCODERS: dict[str, type[Encoder]] = {c.name: c for c in (ClipRN50Encoder, ImageNetRN50Encoder)}
+
+__all__ = ["ENCODERS", "RANDOM_INIT", "Encoder", "create_encoder", "encoder_names"]
+
+
+def encoder_names() -> list[str]:
+    return sorted(ENCODERS)
+
+
+def create_encoder(name: str, weights: str, scale: str = "full") -> Encoder:
+    """The encoder ``name`` with ``weights`` (a tag, a local file, or ``"random-init"``).
+
+    ``scale`` is "full" (RN50, the paper) or "tiny" (a narrow net of the same classes, tests).
+    """
+    if name not in ENCODERS:
+        raise InputError(None, "encoder", f"one of {encoder_names()}", name)
+    if scale not in SCALES:
+        raise InputError(None, "encoder scale", f"one of {list(SCALES)}", scale)
+    return ENCODERS[name](weights, scale)
