@@ -1,0 +1,153 @@
+"""``hoz``: Hierarchical Object-to-Zone graph (Zhang et al. 2021, "Hierarchical Object-to-Zone
+Graph for Object Navigation", ICCV)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from pydantic import Field
+from torch import Tensor, nn
+
+from ...constants import ROOM_TYPES
+from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ..common import (
+    ACT_EMBED,
+    DROPOUT,
+    HIDDEN,
+    IMG_REDUCED,
+    ActionEmbedding,
+    ImageReducer,
+    LSTMActorCritic,
+    PointwiseFusion,
+    tile,
+)
+from .detection import RowMaps, detection_rows, done_gate, indicator
+
+HL_PREFIX = "hl."
+
+
+class HOZOptions(NavigatorOptions):
+    """HOZ's settings (``sx-zhang/HOZ`` ``models/hoz.py``; graph sizes from DESIGN.md)."""
+
+    hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
+    lstm_layers: int = Field(2, ge=1, description="LSTM layers (released: 2).")
+    dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+    lambda_init: float = Field(0.005, description="Initial adaptation rate lambda (released fuse_scale 0.005).")
+    zones: int = Field(8, ge=2, description="Zones per room when the graph is built from the world context (HOZ: 8).")
+    epsilon: float = Field(0.5, gt=0, description="Eq.-3 adjacency distance (m) when built from the world context.")
+    done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
+
+
+def _is_discrete(graphs) -> bool:
+    first = next(iter(graphs.values()))
+    return first.manifest.get("kind") == "discrete"
+
+
+def _from_world(opts: HOZOptions, world, train_scenes, zero_shot: bool, seed: int):
+    """Discrete graphs built from the world's (training) scenes, the zero-shot categories hidden
+    from the detector when ``zero_shot``."""
+    from ...constants import ZERO_SHOT_HELD_OUT
+    from ...graph.build import build_graphs
+    from ...graph.observe import masked_detector
+
+    names = set(train_scenes) if train_scenes is not None else set(world.names)
+    scenes = [s for s in world.scenes if s.name in names]
+    detector = masked_detector(ZERO_SHOT_HELD_OUT) if zero_shot else None
+    return build_graphs(scenes, None, kind="discrete", zones=opts.zones, epsilon=opts.epsilon, seed=seed,
+                        detector=detector).graphs
+
+
+def build_controller(opts: HOZOptions, *, controller=None, discrete_graphs=None, graphs=None, graphs_dir=None,
+                     world=None, train_scenes=None, zero_shot: bool = False, seed: int = 0):
+    """The discrete high-level controller from the context, first match wins: a ready
+    ``controller=``; ``discrete_graphs=``; ``graphs=`` if its manifest says ``kind: discrete``;
+    ``graphs_dir/discrete`` (``akgvp graph build`` output, the trainer's ``graphs_dir=``); the
+    discrete graphs built from ``world`` (the trainer's ``train_world=``)."""
+    from ...graph.artifact import load_graphs
+    from ...graph.discrete import DiscreteHighLevelController
+
+    if controller is not None:
+        return controller
+    if discrete_graphs is None and graphs is not None and _is_discrete(graphs):
+        discrete_graphs = graphs
+    if discrete_graphs is None and graphs_dir is not None and (Path(graphs_dir) / "discrete" / "manifest.json").is_file():
+        discrete_graphs = load_graphs(graphs_dir, "discrete")
+    if discrete_graphs is None and world is not None:
+        discrete_graphs = _from_world(opts, world, train_scenes, zero_shot, seed)
+    if discrete_graphs is None:
+        raise ValueError("hoz needs discrete zone graphs: pass discrete_graphs=, graphs_dir= or train_world=")
+    return DiscreteHighLevelController(discrete_graphs, lambda_init=opts.lambda_init)
+
+
+@register_navigator
+class HOZNavigator(Navigator):
+    """HOZ: a discrete zone graph (one-hot presence vectors, vote counting, K-means zones,
+    Kuhn-Munkres merge; :mod:`akgvp.graph.discrete`), online adaptation of the current zone,
+    sub-goal zone by Dijkstra on normalised -log(edge), GCN feature of the sub-goal zone
+    (paper Tables I/II "HOZ"; public code ``sx-zhang/HOZ`` ``models/hoz.py``).
+
+    Maps: f_img -> 1x1 conv 64 (+ dropout); detection rows ``(B, 22, 2)`` -> ``Linear(2, 128)`` +
+    ReLU + ``Linear(128, 49)`` + ReLU -> ``(B, 22, 7, 7)``; f_act -> 10; the room type one-hot
+    ``(B, 4)`` tiled; f_gra = the GCN output at the sub-goal zone ``(B, 22)`` tiled. Concatenated
+    (122 ch) -> ``pointwise`` 64 -> ``(B, 3136)`` -> ``LSTM(3136, 512, 2)`` -> logits ``(B, 6)``
+    (Done gated as the released ``action_at``), value ``(B,)``. ``info`` has the zones.
+
+    What differs: HOZ predicts the room type with a scene classifier from the image and
+    detections; here the environment's room type is used (as for every navigator's graph
+    choice). Detector rows are ground-truth visibility (``detection.py``). The zone graph is the
+    graph engineer's discrete build of this world's training scenes (``graphs_dir/discrete``
+    from ``akgvp graph build``, else built from the context's ``train_world=``; a checkpoint's
+    buffers replace it on load).
+
+    Shapes are for the 7x7 RN50 map; an ``s x s`` map (``InputDims.img_size``, 2 for the tiny
+    encoders) gives ``s x s`` maps everywhere and ``64 s^2`` LSTM inputs.
+    """
+
+    name = "hoz"
+    Options = HOZOptions
+
+    def __init__(self, dims: InputDims, opts: HOZOptions, *, controller=None, discrete_graphs=None, graphs=None,
+                 graphs_dir=None, train_world=None, world=None, train_scenes=None, zero_shot: bool = False,
+                 seed: int = 0, **_context):
+        super().__init__()
+        self.opts, self.dims = opts, dims
+        self.controller = build_controller(
+            opts, controller=controller, discrete_graphs=discrete_graphs, graphs=graphs, graphs_dir=graphs_dir,
+            world=train_world if train_world is not None else world, train_scenes=train_scenes,
+            zero_shot=zero_shot, seed=seed)
+        gra = self.controller.dim
+        self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
+        self.target = RowMaps(2, mlp=True, relu=True, side=dims.img_size)
+        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED)
+        self.img_dropout = nn.Dropout(opts.dropout)
+        ch = IMG_REDUCED + dims.n_categories + ACT_EMBED + len(ROOM_TYPES) + gra
+        self.fusion = PointwiseFusion(ch, IMG_REDUCED, opts.dropout, dims.img_size)
+        self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
+
+    def initial_state(self, obs: Obs) -> State:
+        state = self.core.initial_state(obs.batch_size, obs.target.device)
+        hl = self.controller.initial_state(obs.room_type, indicator(obs, self.dims.n_categories))
+        state.update({HL_PREFIX + k: v for k, v in hl.items()})
+        return state
+
+    def _high_level(self, obs: Obs, state: State) -> tuple[Tensor, State, dict[str, Tensor]]:
+        hl = {k[len(HL_PREFIX):]: v for k, v in state.items() if k.startswith(HL_PREFIX)}
+        f_gra, hl2, info = self.controller.forward_visible(hl, obs.visible)
+        return f_gra, {HL_PREFIX + k: v for k, v in hl2.items()}, dict(info)
+
+    def step(self, obs: Obs, state: State) -> NavOutput:
+        f_gra, hl_state, info = self._high_level(obs, state)
+        scene, side = F.one_hot(obs.room_type, len(ROOM_TYPES)).float(), self.dims.img_size
+        maps = [
+            self.img_dropout(self.img(obs.f_img)),
+            self.target(detection_rows(obs, self.dims.n_categories)),
+            tile(self.act(obs.prev_action), side),
+            tile(scene, side),
+            tile(f_gra.float(), side),
+        ]
+        logits, value, h, c = self.core(self.fusion(torch.cat(maps, 1)), state["h"], state["c"])
+        if self.opts.done_gate:
+            logits = done_gate(logits, obs)
+        return NavOutput(logits, value, {"h": h, "c": c, **hl_state}, info)

@@ -1,0 +1,78 @@
+"""``baseline``: the target-driven navigator of Zhu et al. 2017 ("Target-driven Visual Navigation
+in Indoor Scenes using Deep Reinforcement Learning", ICRA), in the form the HOZ / L-sTDE repos
+run it as Table I's "Baseline"."""
+
+from __future__ import annotations
+
+import torch
+from pydantic import Field
+from torch import nn
+
+from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ..common import (
+    ACT_EMBED,
+    DROPOUT,
+    HIDDEN,
+    IMG_REDUCED,
+    ActionEmbedding,
+    ImageReducer,
+    LSTMActorCritic,
+    PointwiseFusion,
+    tile,
+)
+from .detection import RowMaps, detection_rows
+
+
+class BaselineOptions(NavigatorOptions):
+    """Sizes of the released ``BaseModel``."""
+
+    hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
+    lstm_layers: int = Field(2, ge=1, description="LSTM layers (released: 2).")
+    dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+
+
+@register_navigator
+class BaselineNavigator(Navigator):
+    """Zhu-2017-style Baseline: image feature + target embedding + previous action into the same
+    LSTM actor-critic, no graph (paper Table I/II "Baseline"; public code
+    ``sx-zhang/HOZ`` and ``Layout-based-sTDE`` ``models/basemodel.py``).
+
+    f_img ``(B, C, 7, 7)`` -> 1x1 conv to 64 + ReLU + dropout; the target embedding is the
+    per-category detection table ``(B, 22, 2)`` -> ``Linear(2, 49)`` + ReLU -> ``(B, 22, 7, 7)``
+    (``detection_feature``); f_act one-hot -> ``Linear(6, 10)`` tiled; concatenated (96 ch) ->
+    ``pointwise`` 1x1 conv to 64 -> ``(B, 3136)`` -> ``LSTM(3136, 512, 2)`` -> logits ``(B, 6)``,
+    value ``(B,)``. The target enters as a one-hot indicator, so an unseen goal has never been
+    trained on (its zero-shot weakness in Table II).
+
+    What differs: the detector's 512-d appearance and bounding box are replaced by ground-truth
+    visibility (``detection.py``); Zhu et al.'s siamese target-image branch is the indicator row,
+    as in the HOZ repo. State: ``h, c (B, 2, 512)``.
+
+    Shapes are for the 7x7 RN50 map; an ``s x s`` map (``InputDims.img_size``, 2 for the tiny
+    encoders) gives ``s x s`` maps everywhere and ``64 s^2`` LSTM inputs.
+    """
+
+    name = "baseline"
+    Options = BaselineOptions
+
+    def __init__(self, dims: InputDims, opts: BaselineOptions, **_context):
+        super().__init__()
+        self.opts, self.dims = opts, dims
+        self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
+        self.target = RowMaps(2, mlp=False, side=dims.img_size)
+        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED)
+        self.img_dropout = nn.Dropout(opts.dropout)
+        self.fusion = PointwiseFusion(IMG_REDUCED + dims.n_categories + ACT_EMBED, IMG_REDUCED, opts.dropout, dims.img_size)
+        self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
+
+    def initial_state(self, obs: Obs) -> State:
+        return self.core.initial_state(obs.batch_size, obs.target.device)
+
+    def step(self, obs: Obs, state: State) -> NavOutput:
+        maps = [
+            self.img_dropout(self.img(obs.f_img)),
+            self.target(detection_rows(obs, self.dims.n_categories)),
+            tile(self.act(obs.prev_action), self.dims.img_size),
+        ]
+        logits, value, h, c = self.core(self.fusion(torch.cat(maps, 1)), state["h"], state["c"])
+        return NavOutput(logits, value, {"h": h, "c": c})
