@@ -107,6 +107,13 @@ class ImageTrunk(FrozenBatchNormMixin):
         return self.body(x)
 
 
+def format_tag(name: str, scale: str, stamp: str) -> str:
+    """The one spelling of a store/graph folder name: ``clip-rn50@random-init``,
+    ``clip-rn50-tiny@random-init``, ``imagenet-rn50@file-3f2a9c0d1e4b``."""
+    suffix = "" if scale == "full" else f"-{scale}"
+    return f"{name}{suffix}@{stamp.replace(':', '-')}"
+
+
 class Encoder(abc.ABC):
     """An aligned encoder: f_img from frames, f_obj from category names (paper III-A)."""
 
@@ -127,8 +134,7 @@ class Encoder(abc.ABC):
     @property
     def tag(self) -> str:
         """Store folder name, e.g. ``clip-rn50@random-init``, ``clip-rn50-tiny@file-3f2a9c0d1e4b``."""
-        suffix = "" if self.scale == "full" else f"-{self.scale}"
-        return f"{self.name}{suffix}@{self.weights_stamp.replace(':', '-')}"
+        return format_tag(self.name, self.scale, self.weights_stamp)
 
     @property
     def is_random_init(self) -> bool:

@@ -4,7 +4,6 @@ zero-shot) of a world's training scenes, their manifest, pictures, and a zone su
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 from pathlib import Path
 
@@ -29,6 +28,7 @@ def register(sub) -> None:
     b.add_argument("--data-root", default=None, help="data root (default $AKGVP_DATA or ./data)")
     b.add_argument("--encoder", default="clip-rn50", help="encoder whose object features are used")
     b.add_argument("--weights", default="random-init", help="encoder weights tag")
+    b.add_argument("--scale", default="auto", choices=("auto", "full", "tiny"), help="encoder scale (auto: the profile's)")
     b.add_argument("--zones", type=int, default=8, help="M, K-means zones per room (HOZ: 8)")
     b.add_argument("--epsilon", type=float, default=0.5, help="eq. 3 Manhattan threshold in metres")
     b.add_argument("--seed", type=int, default=0, help="K-means seed")
@@ -39,18 +39,10 @@ def register(sub) -> None:
 
 
 def encoder_tag(encoder: str, weights: str, scale: str) -> str:
-    """The feature-store folder name of an encoder, as ``Encoder.tag`` spells it
-    (``clip-rn50@random-init``, ``clip-rn50-tiny@random-init``), without building the model."""
-    stamp = weights
-    if importlib.util.find_spec("akgvp.encoders") is not None:
-        from ..encoders import ENCODERS
-        from ..encoders.base import resolve_weights
+    """The feature-store folder name of an encoder (:func:`akgvp.encoders.encoder_tag`)."""
+    from ..encoders import encoder_tag as tag
 
-        if encoder not in ENCODERS:
-            raise InputError(None, "encoder", f"one of {sorted(ENCODERS)}", encoder)
-        stamp = resolve_weights(weights, ENCODERS[encoder].tags, "see `akgvp features build --help`")[1]
-    suffix = "" if scale == "full" else f"-{scale}"
-    return f"{encoder}{suffix}@{stamp.replace(':', '-')}"
+    return tag(encoder, weights, scale)
 
 
 def _object_features(store_dir: Path, encoder: str, weights: str, scale: str) -> tuple[np.ndarray, str]:
@@ -71,8 +63,6 @@ def _object_features(store_dir: Path, encoder: str, weights: str, scale: str) ->
             raise InputError(manifest, f"line {e.lineno}", "valid JSON", e.msg) from None
         stamp = (meta.get("encoder") or {}).get("weights_stamp") or "objects.npy sha256:" + hashlib.sha256(feats.tobytes()).hexdigest()[:16]
         return feats.astype(np.float32), str(stamp)
-    if importlib.util.find_spec("akgvp.encoders") is None:
-        raise InputError(file, "object features", "a feature store (run `akgvp features build`)", "missing")
     import torch
 
     from ..encoders import create_encoder
@@ -118,8 +108,9 @@ def run_build(args) -> int:
     profile = get_profile(args.profile)
     paths = world_paths(args.world, profile.name, args.data_root)
     world = World.open(paths.scenes, profile.scenes("train"))
-    tag = encoder_tag(args.encoder, args.weights, profile.encoder_scale)
-    obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, profile.encoder_scale)
+    scale = profile.encoder_scale if args.scale == "auto" else args.scale
+    tag = encoder_tag(args.encoder, args.weights, scale)
+    obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, scale)
     out = Path(args.out) if args.out else paths.graphs(tag)
     fig_dir = Path(args.figures) if args.figures else Path("reports") / "graph" / f"{args.world}-{profile.name}" / tag
     common = {"encoder": tag, "weights_stamp": stamp, "world": args.world, "profile": profile.name,
