@@ -68,6 +68,8 @@ class InputDims:
     """Shapes a navigator is built for, read from the feature store and the graph artifacts."""
 
     img_channels: int = 2048
+    #: Side of the square f_img map (7 for RN50; smaller for the tiny test encoders).
+    img_size: int = 7
     obj_dim: int = 1024
     n_categories: int = 22
     n_room_types: int = 4

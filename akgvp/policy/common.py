@@ -111,17 +111,48 @@ def tile(x: Tensor, side: int = GRID) -> Tensor:
 
 class PointwiseFusion(nn.Module):
     """Concatenated maps ``(B, K, 7, 7)`` -> 1x1 conv to 64 + ReLU + dropout -> ``(B, 3136)``
-    (released ``pointwise``; its input dropout on the image map is applied by the caller)."""
+    (released ``pointwise``; its input dropout on the image map is applied by the caller).
+    ``side`` x ``side`` maps in general, e.g. 2x2 for the tiny test encoders."""
 
-    def __init__(self, in_channels: int, out_channels: int = IMG_REDUCED, dropout: float = DROPOUT):
+    def __init__(self, in_channels: int, out_channels: int = IMG_REDUCED, dropout: float = DROPOUT, side: int = GRID):
         super().__init__()
         self.conv = nn.Conv2d(in_channels, out_channels, 1)
         weights_init(self.conv)
         self.dropout = nn.Dropout(dropout)
-        self.out_dim = out_channels * GRID * GRID
+        self.out_dim = out_channels * side * side
 
     def forward(self, maps: Tensor) -> Tensor:
         return self.dropout(F.relu(self.conv(maps))).flatten(1)
+
+
+class LSTMStack(nn.Module):
+    """A multi-layer LSTM stepped one time step at a time, ``x (B, I)``, ``h, c (B, L, H)``.
+
+    The same function as ``nn.LSTM(I, H, L)`` (gate order i, f, g, o; default uniform
+    ``+-1/sqrt(H)`` init; biases zeroed as the released code does), written as one fused
+    ``Linear([x, h] -> 4H)`` per layer: on CPU the backward of ``nn.LSTM`` called step by step
+    is ~8x slower than this (measured on this project's 2-core machine).
+    """
+
+    def __init__(self, in_dim: int, hidden: int, layers: int):
+        super().__init__()
+        self.hidden, self.layers = hidden, layers
+        self.cells = nn.ModuleList(nn.Linear((in_dim if i == 0 else hidden) + hidden, 4 * hidden) for i in range(layers))
+        k = 1.0 / math.sqrt(hidden)
+        for cell in self.cells:
+            cell.weight.data.uniform_(-k, k)
+            cell.bias.data.fill_(0)
+
+    def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Returns the top layer's output ``(B, H)`` and the next ``h, c (B, L, H)``."""
+        hs, cs = [], []
+        for i, cell in enumerate(self.cells):
+            gi, gf, gg, go = cell(torch.cat([x, h[:, i]], 1)).chunk(4, 1)
+            ci = torch.sigmoid(gf) * c[:, i] + torch.sigmoid(gi) * torch.tanh(gg)
+            x = torch.sigmoid(go) * torch.tanh(ci)
+            hs.append(x)
+            cs.append(ci)
+        return x, torch.stack(hs, 1), torch.stack(cs, 1)
 
 
 class LSTMActorCritic(nn.Module):
@@ -132,10 +163,7 @@ class LSTMActorCritic(nn.Module):
     def __init__(self, in_dim: int, hidden: int = HIDDEN, layers: int = 2, n_actions: int = 6):
         super().__init__()
         self.hidden, self.layers = hidden, layers
-        self.lstm = nn.LSTM(in_dim, hidden, layers)
-        for name, p in self.lstm.named_parameters():
-            if name.startswith("bias"):
-                p.data.fill_(0)
+        self.lstm = LSTMStack(in_dim, hidden, layers)
         self.actor = nn.Linear(hidden, n_actions)
         self.critic1 = nn.Linear(hidden, 64)
         self.critic2 = nn.Linear(64, 1)
@@ -150,9 +178,8 @@ class LSTMActorCritic(nn.Module):
 
     def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Returns ``(logits (B, 6), value (B,), h', c')``."""
-        out, (h2, c2) = self.lstm(x.unsqueeze(0), (h.transpose(0, 1).contiguous(), c.transpose(0, 1).contiguous()))
-        y = out[0]
-        return self.actor(y), self.critic2(self.critic1(y)).squeeze(1), h2.transpose(0, 1), c2.transpose(0, 1)
+        y, h2, c2 = self.lstm(x, h, c)
+        return self.actor(y), self.critic2(self.critic1(y)).squeeze(1), h2, c2
 
 
 def tde_scale(kappa: Tensor, tau: float) -> Tensor:

@@ -20,6 +20,13 @@ class EncoderConfig(_Model):
     name: Literal["clip-rn50", "imagenet-rn50"] = Field("clip-rn50", description="Encoder registry name.")
     weights: str = Field("openai", description="Weights tag ('openai', 'IMAGENET1K_V2'), a local file path, or 'random-init' (stamped everywhere).")
     frozen: bool = Field(True, description="Frozen encoder (features read from the store); False trains the trunk in the loop (Table III 'frozen: no').")
+    scale: Literal["auto", "full", "tiny"] = Field("auto", description="Architecture scale: 'full' = the paper's RN50, 'tiny' = the narrow test net; 'auto' = the profile's.")
+
+    def resolved_scale(self, profile: str) -> str:
+        """The scale actually used: ``scale``, or the profile's when 'auto'."""
+        from ..profiles import get_profile
+
+        return get_profile(profile).encoder_scale if self.scale == "auto" else self.scale
 
 
 class GraphConfig(_Model):
@@ -53,6 +60,7 @@ class TrainConfig(_Model):
     val_every: int = Field(50_000, ge=1, description="Validate on the val episodes every this many steps.")
     checkpoint_every: int = Field(25_000, ge=1, description="Write an atomic checkpoint every this many steps.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward/backward on CPU.")
+    threads: int = Field(1, ge=1, description="torch intra-op threads per worker (and for validation/evaluation); 1 avoids OpenMP spin contention when workers share cores.")
     zero_shot: bool = Field(False, description="Remove the 6 held-out categories from training targets (Table II).")
     rewards: RewardConfig = Field(default_factory=RewardConfig, description="Reward settings.")
 
@@ -65,6 +73,7 @@ class EvalConfig(_Model):
     max_steps_living_room: int = Field(200, ge=1, description="Episode limit in living rooms.")
     greedy: bool = Field(False, description="argmax actions instead of sampling (the released code samples).")
     batch: int = Field(64, ge=1, description="Episodes stepped at once.")
+    bf16: bool = Field(False, description="bf16 autocast for the navigator's forward at evaluation (faster on AMX CPUs; numbers differ slightly from fp32).")
 
 
 class RunConfig(_Model):

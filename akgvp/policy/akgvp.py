@@ -1,0 +1,199 @@
+"""AKGVP-Base and AKGVP-CI (paper III-C; L-sTDE's causal inference for CI).
+
+The low-level controller takes the concatenation of f_img, f_obj, f_gra and f_act (paper III-C).
+The exact fusion follows the released code (see :mod:`akgvp.policy.common`): every input becomes
+a 7x7 map (f_img by the 1x1 conv 2048->64, the vectors by Linear + ReLU tiled over the grid),
+the maps are concatenated on channels, fused by a 1x1 conv to 64, flattened (3136) and fed to
+a 2-layer LSTM(512) with a linear actor and a two-layer critic.
+
+Switching a component off (Table IV) drops its map from the concatenation and does not build
+its embedding; nothing else changes (the fusion conv simply has fewer input channels).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from pydantic import Field
+from torch import Tensor, nn
+
+from .base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from .common import (
+    ACT_EMBED,
+    DROPOUT,
+    HIDDEN,
+    IMG_REDUCED,
+    ActionEmbedding,
+    ImageReducer,
+    LSTMActorCritic,
+    PointwiseFusion,
+    VectorEmbedding,
+    counterfactual,
+    random_keep,
+    tde_logits,
+    tde_scale,
+    tile,
+)
+
+HL_PREFIX = "hl."
+
+
+class MissingArtifact(ValueError):
+    """A navigator needs an artifact (e.g. knowledge graphs) that its context does not carry."""
+
+
+class AKGVPOptions(NavigatorOptions):
+    """Options of AKGVP-Base (and the base part of AKGVP-CI)."""
+
+    use_img: bool = Field(True, description="Feed f_img (Table IV).")
+    use_obj: bool = Field(True, description="Feed f_obj (Table IV).")
+    use_gra: bool = Field(True, description="Feed f_gra from the high-level controller (Table IV).")
+    use_act: bool = Field(True, description="Feed f_act, the previous action one-hot (Table IV).")
+    hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released code: 512).")
+    lstm_layers: int = Field(2, ge=1, description="LSTM layers (released code: nn.LSTM(3136, 512, 2)).")
+    dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+    vector_embed: int = Field(32, ge=1, description="Channels of the tiled f_obj and f_gra maps (our choice; the released code uses 22-channel maps).")
+
+
+class AKGVPCIOptions(AKGVPOptions):
+    """AKGVP-CI: Base + L-sTDE's total direct effect at inference."""
+
+    counterfactual: Literal["zeros", "ones", "random"] = Field("zeros", description="Counterfactual replacement of the observation-derived inputs (L-sTDE --TDE_mode; README uses zero).")
+    tau: float = Field(0.5, description="Threshold tau of s = clamp(kappa - tau, -0.001, 0.8) (L-sTDE README: 0.5).")
+    train_zero_p: float = Field(0.5, ge=0, le=1, description="Training-time probability of zeroing the observation-derived inputs (released: 0.5).")
+    fixed_scale: float | None = Field(None, description="Use this s instead of the kappa-derived one (ablations, tests).")
+
+
+def _build_controller(graphs, controller):
+    if controller is not None:
+        return controller
+    if graphs is None:
+        return None
+    from ..graph.controller import HighLevelController
+
+    return HighLevelController(graphs)
+
+
+@register_navigator
+class AKGVPBase(Navigator):
+    """AKGVP-Base: zone-graph high-level controller + LSTM low-level controller (paper III).
+
+    Context: ``graphs=`` the per-room knowledge graphs (``load_graphs``) or ``controller=`` a
+    ready high-level controller module; needed only when f_gra is on. Other context is ignored.
+    """
+
+    name = "akgvp-base"
+    Options = AKGVPOptions
+
+    def __init__(self, dims: InputDims, opts: AKGVPOptions, *, graphs=None, controller=None, **_context):
+        super().__init__()
+        self.opts, self.dims = opts, dims
+        self.controller = _build_controller(graphs, controller) if opts.use_gra or self._needs_kappa() else None
+        if opts.use_gra and self.controller is None:
+            raise MissingArtifact("akgvp: f_gra needs knowledge graphs (graphs=...)")
+        ch = 0
+        if opts.use_img:
+            self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
+            ch += IMG_REDUCED
+        if opts.use_obj:
+            self.obj = VectorEmbedding(dims.obj_dim, opts.vector_embed)
+            ch += opts.vector_embed
+        if opts.use_gra:
+            self.gra = VectorEmbedding(dims.obj_dim, opts.vector_embed)
+            ch += opts.vector_embed
+        if opts.use_act:
+            self.act = ActionEmbedding(dims.n_actions, ACT_EMBED)
+            ch += ACT_EMBED
+        if ch == 0:
+            raise ValueError("akgvp: all four inputs are switched off")
+        self.img_dropout = nn.Dropout(opts.dropout)
+        self.fusion = PointwiseFusion(ch, IMG_REDUCED, opts.dropout, dims.img_size)
+        self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
+
+    def _needs_kappa(self) -> bool:
+        return False
+
+    def initial_state(self, obs: Obs) -> State:
+        state = self.core.initial_state(obs.batch_size, obs.target.device)
+        if self.controller is not None:
+            hl = self.controller.initial_state(obs.room_type, obs.f_obj)
+            state.update({HL_PREFIX + k: v for k, v in hl.items()})
+        return state
+
+    def _high_level(self, obs: Obs, state: State) -> tuple[Tensor | None, State, dict[str, Tensor]]:
+        """Run the high-level controller: ``f_gra (B, D)``, its next state and info."""
+        if self.controller is None:
+            return None, {}, {}
+        hl = {k[len(HL_PREFIX):]: v for k, v in state.items() if k.startswith(HL_PREFIX)}
+        f_gra, hl2, info = self.controller(hl, obs.view_feature, obs.view_has_object)
+        return f_gra, {HL_PREFIX + k: v for k, v in hl2.items()}, dict(info)
+
+    def _maps(self, obs: Obs, f_gra: Tensor | None) -> dict[str, Tensor]:
+        """The 7x7 input maps by component, before fusion."""
+        maps: dict[str, Tensor] = {}
+        side = self.dims.img_size
+        if self.opts.use_img:
+            maps["img"] = self.img(obs.f_img)
+        if self.opts.use_obj:
+            maps["obj"] = tile(self.obj(obs.f_obj), side)
+        if self.opts.use_gra:
+            maps["gra"] = tile(self.gra(f_gra), side)
+        if self.opts.use_act:
+            maps["act"] = tile(self.act(obs.prev_action), side)
+        return maps
+
+    def _decide(self, maps: dict[str, Tensor], state: State) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Fusion + LSTM: ``(logits (B, 6), value (B,), h, c)``."""
+        parts = [self.img_dropout(maps["img"]) if k == "img" else maps[k] for k in ("img", "obj", "gra", "act") if k in maps]
+        x = self.fusion(torch.cat(parts, 1))
+        return self.core(x, state["h"], state["c"])
+
+    def step(self, obs: Obs, state: State) -> NavOutput:
+        f_gra, hl_state, info = self._high_level(obs, state)
+        logits, value, h, c = self._decide(self._maps(obs, f_gra), state)
+        return NavOutput(logits, value, {"h": h, "c": c, **hl_state}, info or None)
+
+
+@register_navigator
+class AKGVPCI(AKGVPBase):
+    """AKGVP-CI: AKGVP-Base + L-sTDE's total direct effect (TDE) at test time.
+
+    Observation-derived inputs = the image map and the graph map (f_gra depends on what the
+    agent has seen through graph adaptation and the current zone). In training they are zeroed
+    together with probability ``train_zero_p`` per row and step (released code); at evaluation a
+    counterfactual pass replaces them (zeros/ones/random) and
+    ``logits = (1 + s) fact - s counterfact`` with ``s = clamp(kappa - tau, -0.001, 0.8)``,
+    kappa = the controller's ``info["kappa"]`` (how far graph adaptation moved the nodes).
+    The recurrent state always follows the factual pass.
+    """
+
+    name = "akgvp-ci"
+    Options = AKGVPCIOptions
+
+    CF_KEYS = ("img", "gra")
+
+    def _needs_kappa(self) -> bool:
+        return self.opts.fixed_scale is None
+
+    def _scale(self, info: dict[str, Tensor], batch: int, device) -> Tensor:
+        if self.opts.fixed_scale is not None:
+            return torch.full((batch,), float(self.opts.fixed_scale), device=device)
+        kappa = info.get("kappa")
+        kappa = torch.zeros(batch, device=device) if kappa is None else kappa.float().reshape(batch)
+        return tde_scale(kappa, self.opts.tau)
+
+    def step(self, obs: Obs, state: State) -> NavOutput:
+        f_gra, hl_state, info = self._high_level(obs, state)
+        maps = self._maps(obs, f_gra)
+        if self.training:
+            keep = random_keep(obs.batch_size, self.opts.train_zero_p, obs.target.device)
+            maps = {k: (v * keep if k in self.CF_KEYS else v) for k, v in maps.items()}
+            logits, value, h, c = self._decide(maps, state)
+            return NavOutput(logits, value, {"h": h, "c": c, **hl_state}, info or None)
+        fact, value, h, c = self._decide(maps, state)
+        cf_maps = {k: (counterfactual(v, self.opts.counterfactual) if k in self.CF_KEYS else v) for k, v in maps.items()}
+        cf, _, _, _ = self._decide(cf_maps, state)
+        s = self._scale(info, obs.batch_size, fact.device)
+        info = {**info, "tde_scale": s}
+        return NavOutput(tde_logits(fact, cf, s), value, {"h": h, "c": c, **hl_state}, info)

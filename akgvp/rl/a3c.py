@@ -1,0 +1,183 @@
+"""A3C (Mnih et al. 2016) as the released code runs it, with batched workers.
+
+- :class:`SharedAdam`: Adam (amsgrad, eps 1e-3, as released) whose moment buffers live in
+  shared memory, so every worker process steps the same optimiser.
+- :class:`Learner`: what one worker does. It steps ``envs_per_worker`` training episodes at once
+  with :class:`~akgvp.envs.vec.VecObjectNav`; every ``rollout`` steps it sums the n-step A3C
+  losses of all B rows (:func:`~akgvp.rl.returns.a3c_loss`), back-propagates through its local
+  copy, clips the gradient norm, hands the gradient to the shared model and steps the shared
+  Adam, then copies the shared weights back (Hogwild-style, no locks, like the released code).
+- :func:`worker_main`: the process entry of a worker (torch.multiprocessing, spawn).
+
+Work is split in *chunks* of ``checkpoint_every`` steps. At the start of a chunk each worker
+re-seeds from ``(seed, worker, chunk)`` and starts fresh episodes; at its end the model is
+quiescent and the trainer validates and checkpoints. With one worker a chunk is a pure function
+of (weights, optimiser state, seed, chunk index), so a resumed run equals an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..envs.vec import VecObjectNav
+from ..seeding import rng, seed_everything
+from .config import RunConfig
+from .returns import a3c_loss
+
+
+class SharedAdam(torch.optim.Adam):
+    """Adam with eagerly created, shared-memory state (released ``SharedAdam``: amsgrad, eps 1e-3)."""
+
+    def __init__(self, params, lr: float = 1e-4, betas=(0.9, 0.999), eps: float = 1e-3, amsgrad: bool = True):
+        super().__init__(params, lr=lr, betas=betas, eps=eps, amsgrad=amsgrad, foreach=False)
+        for group in self.param_groups:
+            for p in group["params"]:
+                st = self.state[p]
+                st["step"] = torch.zeros((), dtype=torch.float32)
+                st["exp_avg"] = torch.zeros_like(p.data)
+                st["exp_avg_sq"] = torch.zeros_like(p.data)
+                if amsgrad:
+                    st["max_exp_avg_sq"] = torch.zeros_like(p.data)
+
+    def share_memory(self) -> SharedAdam:
+        """Move every state tensor to shared memory (call again after ``load_state_dict``)."""
+        for st in self.state.values():
+            for v in st.values():
+                if torch.is_tensor(v):
+                    v.share_memory_()
+        return self
+
+
+def chunk_seed(seed: int, worker: int, chunk: int) -> int:
+    """The seed of one worker's chunk (independent streams via :func:`akgvp.seeding.rng`)."""
+    return int(rng(seed, "a3c", worker, chunk).integers(2**31 - 1))
+
+
+@contextlib.contextmanager
+def torch_threads(n: int):
+    """Run a block with ``n`` torch intra-op threads, then restore the previous count."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def _autocast(bf16: bool):
+    return torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+
+
+class Learner:
+    """One A3C worker: a vectorized env, a local model copy, the shared model and optimiser."""
+
+    def __init__(self, cfg: RunConfig, world, builder, local: torch.nn.Module, shared: torch.nn.Module,
+                 optimizer: torch.optim.Optimizer, worker: int = 0):
+        self.cfg, self.tc = cfg, cfg.train
+        self.world, self.builder = world, builder
+        self.local, self.shared, self.optimizer, self.worker = local, shared, optimizer, worker
+
+    def start_chunk(self, chunk: int) -> None:
+        """Re-seed everything from ``(seed, worker, chunk)`` and start fresh episodes."""
+        s = chunk_seed(self.cfg.seed, self.worker, chunk)
+        seed_everything(s)
+        self.env = VecObjectNav(self.world, self.tc.envs_per_worker, train_targets="seen" if self.tc.zero_shot else "all",
+                                max_steps=self.tc.max_episode_steps, rewards=self.tc.rewards, seed=s)
+        self.env_obs = self.env.reset()
+        self.nav_state = None
+        self.stats = {"episodes": 0, "successes": 0, "reward": 0.0, "length": 0, "updates": 0, "loss": 0.0}
+        self._ep_reward = np.zeros(self.tc.envs_per_worker, np.float64)
+
+    def _act(self, logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sample actions: ``(actions (B,), log pi(a) (B,), entropy (B,))``."""
+        logp = F.log_softmax(logits.float(), 1)
+        p = logp.exp()
+        a = torch.multinomial(p.detach(), 1).squeeze(1)
+        return a, logp.gather(1, a[:, None]).squeeze(1), -(p * logp).sum(1)
+
+    def _record(self, r: np.ndarray, done: np.ndarray, info: dict) -> None:
+        self._ep_reward += r
+        for i in np.flatnonzero(done):
+            self.stats["episodes"] += 1
+            self.stats["successes"] += int(info["success"][i])
+            self.stats["length"] += int(info["length"][i])
+            self.stats["reward"] += float(self._ep_reward[i])
+            self._ep_reward[i] = 0.0
+
+    def rollout(self) -> dict[str, torch.Tensor]:
+        """``rollout`` steps of all B episodes; returns the A3C loss terms (with gradients)."""
+        lps, ents, vals, rews, dones = [], [], [], [], []
+        for _ in range(self.tc.rollout):
+            with _autocast(self.tc.bf16):
+                out = self.local(self.builder(self.env_obs), self.nav_state)
+            a, lp, ent = self._act(out.logits)
+            self.env_obs, r, done, info = self.env.step(a.numpy())
+            lps.append(lp), ents.append(ent), vals.append(out.value.float())
+            rews.append(torch.from_numpy(r)), dones.append(torch.from_numpy(done))
+            self.nav_state = out.state
+            self._record(r, done, info)
+        with torch.no_grad(), _autocast(self.tc.bf16):
+            bootstrap = self.local(self.builder(self.env_obs), self.nav_state).value.float()
+        self.nav_state = {k: v.detach() for k, v in self.nav_state.items()}
+        tc = self.tc
+        return a3c_loss(torch.stack(lps), torch.stack(ents), torch.stack(vals), torch.stack(rews), torch.stack(dones),
+                        bootstrap, gamma=tc.gamma, tau=tc.gae_tau, value_coef=tc.value_coef, entropy_coef=tc.entropy_coef)
+
+    def update(self) -> int:
+        """One rollout + one shared-Adam step. Returns the env steps taken."""
+        if self.local is not self.shared:
+            self.local.load_state_dict(self.shared.state_dict())
+        loss = self.rollout()
+        self.local.zero_grad(set_to_none=True)
+        loss["total"].backward()
+        torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.tc.grad_clip)
+        if self.local is not self.shared:
+            for lp, sp in zip(self.local.parameters(), self.shared.parameters(), strict=True):
+                sp.grad = None if lp.grad is None else lp.grad.clone()
+        self.optimizer.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        self.stats["updates"] += 1
+        self.stats["loss"] += float(loss["total"].detach())
+        return self.tc.rollout * self.tc.envs_per_worker
+
+    def run_chunk(self, chunk: int, start_steps: int, target_steps: int, counter=None) -> dict:
+        """Update until the step counter reaches ``target_steps``; returns this chunk's stats.
+
+        ``counter``: a shared ``mp.Value`` (several workers) or None (one worker, local count).
+        """
+        self.start_chunk(chunk)
+        t0, steps = time.perf_counter(), start_steps
+        while steps < target_steps:
+            n = self.update()
+            if counter is None:
+                steps += n
+            else:
+                with counter.get_lock():
+                    counter.value += n
+                    steps = counter.value
+        return {**self.stats, "seconds": time.perf_counter() - t0, "steps": steps}
+
+
+def worker_main(worker: int, cfg_json: str, shared, optimizer, counter, commands, results) -> None:
+    """Process entry of a worker: build the world and a local model, then serve chunk commands
+    ``(chunk, start_steps, target_steps)`` from ``commands`` until ``None``; put stats on ``results``."""
+    from .context import open_training
+
+    cfg = RunConfig.model_validate_json(cfg_json)
+    torch.set_num_threads(cfg.train.threads)
+    ctx = open_training(cfg)
+    local = ctx.make_navigator()
+    local.load_state_dict(shared.state_dict())
+    local.train()
+    learner = Learner(cfg, ctx.world, ctx.builder, local, shared, optimizer, worker)
+    while (cmd := commands.get()) is not None:
+        chunk, start, target = cmd
+        try:
+            results.put(("ok", worker, learner.run_chunk(chunk, start, target, counter)))
+        except Exception as e:  # report, do not hang the trainer
+            results.put(("error", worker, f"{type(e).__name__}: {e}"))

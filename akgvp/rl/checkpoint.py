@@ -1,0 +1,72 @@
+"""Atomic training checkpoints: model, optimiser, RNG states, counters, curves.
+
+A checkpoint is one ``torch.save`` file written to a temporary sibling and renamed into place
+(:func:`akgvp.io.atomic_write_bytes`), so a killed run leaves either the previous checkpoint or
+the new one, never half of one. Loading uses ``torch.load(weights_only=True)``: only tensors and
+plain containers, no pickled code.
+"""
+
+from __future__ import annotations
+
+import io
+import random
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..errors import InputError
+from ..io import atomic_write_bytes
+
+FORMAT = "akgvp-checkpoint"
+VERSION = 1
+
+
+def rng_states() -> dict:
+    """Python, numpy (legacy global) and torch RNG states as weights-only-loadable values."""
+    np_state = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": {"key": torch.from_numpy(np.asarray(np_state[1], dtype=np.int64)), "pos": int(np_state[2]),
+                  "has_gauss": int(np_state[3]), "cached_gaussian": float(np_state[4])},
+        "python": list(random.getstate()[1]),
+    }
+
+
+def set_rng_states(states: dict) -> None:
+    """Restore what :func:`rng_states` saved."""
+    torch.set_rng_state(states["torch"])
+    n = states["numpy"]
+    np.random.set_state(("MT19937", n["key"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"]))
+    random.setstate((3, tuple(states["python"]), None))
+
+
+def save_checkpoint(path: str | Path, *, model: torch.nn.Module, optimizer: torch.optim.Optimizer | None,
+                    counters: dict, extra: dict | None = None) -> Path:
+    """Write a checkpoint atomically. ``counters`` holds ints (steps, chunk, updates, episodes)."""
+    payload = {
+        "format": FORMAT, "version": VERSION,
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "rng": rng_states(),
+        "counters": dict(counters),
+        "extra": extra or {},
+    }
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    atomic_write_bytes(path, buf.getvalue())
+    return Path(path)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """Read a checkpoint written by :func:`save_checkpoint` (weights only)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "checkpoint", "a checkpoint file (train first)", "missing")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # a corrupt or foreign file
+        raise InputError(path, "checkpoint", "a torch checkpoint readable with weights_only=True", type(e).__name__) from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise InputError(path, "format", FORMAT, data.get("format") if isinstance(data, dict) else type(data).__name__)
+    return data

@@ -1,0 +1,102 @@
+"""``akgvp train CONFIG.yaml --run-dir D [--resume]`` and ``akgvp evaluate --run-dir D``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import yaml
+from pydantic import ValidationError
+
+from ..errors import InputError
+from .config import RunConfig
+
+
+def load_run_config(path: str | Path) -> RunConfig:
+    """Read a RunConfig YAML (``yaml.safe_load``); errors name the file and the field."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "config", "a RunConfig YAML file", "missing")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        raise InputError(path, f"line {mark.line + 1}" if mark else "yaml", "valid YAML", str(getattr(e, "problem", e))) from None
+    if not isinstance(data, dict):
+        raise InputError(path, "config", "a mapping of RunConfig fields", type(data).__name__)
+    try:
+        return RunConfig.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        field = ".".join(str(x) for x in err["loc"]) or "config"
+        raise InputError(path, field, err["msg"], err.get("input")) from None
+
+
+def _train(args) -> int:
+    from .train import train
+
+    cfg = load_run_config(args.config)
+    run_dir = Path(args.run_dir)
+    if not args.resume and (run_dir / "checkpoints" / "last.pt").is_file():
+        raise InputError(run_dir, "run-dir", "an empty run folder (or --resume to continue it)", "a folder with checkpoints")
+    result = train(cfg, run_dir, log=_printer(args.quiet), resume=args.resume)
+    print(f"trained {result.steps} steps; best checkpoint {result.best_checkpoint}")
+    return 0
+
+
+def _printer(quiet: bool):
+    if quiet:
+        return None
+
+    def log(point: dict[str, float], steps: int) -> None:
+        shown = " ".join(f"{k}={v:.3g}" for k, v in point.items() if k != "steps")
+        print(f"[{steps}] {shown}", flush=True)
+
+    return log
+
+
+def _checkpoint(run_dir: Path, which: str) -> Path:
+    if which in ("best", "last"):
+        return run_dir / "checkpoints" / f"{which}.pt"
+    return Path(which)
+
+
+def _evaluate(args) -> int:
+    from .evaluate import evaluate
+
+    run_dir = Path(args.run_dir)
+    cfg_path = run_dir / "config.json"
+    if not cfg_path.is_file():
+        raise InputError(cfg_path, "config", "the config.json of a trained run", "missing")
+    try:
+        cfg = RunConfig.model_validate_json(cfg_path.read_text())
+    except ValidationError as e:
+        raise InputError(cfg_path, ".".join(map(str, e.errors()[0]["loc"])), e.errors()[0]["msg"]) from None
+    update = {k: v for k, v in {"episodes": args.episodes, "greedy": True if args.greedy else None}.items() if v is not None}
+    cfg = cfg.model_copy(update={"eval": cfg.eval.model_copy(update=update)})
+    if args.seed is not None:
+        cfg = cfg.model_copy(update={"seed": args.seed})
+    out = Path(args.out) if args.out else run_dir / "eval" / f"{cfg.eval.episodes}-{args.checkpoint if args.checkpoint in ('best', 'last') else 'custom'}"
+    record = [int(x) for x in args.record.split(",")] if args.record else None
+    result = evaluate(_checkpoint(run_dir, args.checkpoint), cfg, out, record=record)
+    print(json.dumps({k: round(v, 4) for k, v in result.metrics.items()}))
+    print(f"per-episode CSV: {result.csv}")
+    return 0
+
+
+def register(subparsers) -> None:
+    t = subparsers.add_parser("train", help="A3C training of one run (RunConfig YAML)")
+    t.add_argument("config", help="RunConfig YAML")
+    t.add_argument("--run-dir", required=True, help="run folder (checkpoints, curves)")
+    t.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    t.add_argument("--quiet", action="store_true", help="no per-chunk log lines")
+    t.set_defaults(func=_train)
+    e = subparsers.add_parser("evaluate", help="evaluate a trained run on a fixed episode list")
+    e.add_argument("--run-dir", required=True, help="a trained run folder")
+    e.add_argument("--checkpoint", default="best", help="best | last | PATH (default best-on-val)")
+    e.add_argument("--episodes", choices=("test", "val", "zeroshot-test"), default=None, help="episode list (default: the run's eval.episodes)")
+    e.add_argument("--greedy", action="store_true", help="argmax actions instead of sampling")
+    e.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
+    e.add_argument("--record", default=None, help="comma-separated episode indices to keep traces of")
+    e.add_argument("--out", default=None, help="output folder (default RUN/eval/<episodes>-<checkpoint>)")
+    e.set_defaults(func=_evaluate)

@@ -1,0 +1,107 @@
+"""Everything a run opens from disk: worlds, feature stores, graphs, priors, the navigator.
+
+One place resolves a :class:`~akgvp.rl.config.RunConfig` into artifacts, so the trainer, its
+worker processes and the evaluator build identical navigators. Navigators receive the
+artifacts as ``create_navigator`` context: ``graphs=`` (per-room knowledge graphs),
+``graphs_dir=`` (the graph artifact folder, for navigators that read another variant of it),
+``priors=`` (L-sTDE co-occurrence priors of the training scenes), ``train_world=`` and
+``zero_shot=`` (the 6 held-out categories are removed from training; the zero-shot graphs of
+``graphs/<tag>/zeroshot`` are used).
+A navigator that needs none of them ignores them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from ..envs.episodes import SPLIT_FILES, Episode, load_episodes
+from ..errors import InputError
+from ..paths import WorldPaths, world_paths
+from ..policy.akgvp import MissingArtifact
+from ..policy.base import InputDims, Navigator, create_navigator
+from ..profiles import get_profile
+from ..scenes.world import World
+from .config import RunConfig
+from .sensors import ObservationBuilder
+
+
+def encoder_tag(cfg: RunConfig) -> str:
+    """Tag of the feature store / graph folders, e.g. ``clip-rn50@random-init``
+    (:func:`akgvp.encoders.encoder_tag`, without building the encoder)."""
+    from ..encoders import encoder_tag as tag
+
+    return tag(cfg.encoder.name, cfg.encoder.weights, cfg.encoder.resolved_scale(cfg.profile))
+
+
+def run_paths(cfg: RunConfig) -> WorldPaths:
+    return world_paths(cfg.world, cfg.profile, cfg.data_root)
+
+
+def open_builder(cfg: RunConfig, world: World) -> ObservationBuilder:
+    """Feature store + current-view graph features of ``world``."""
+    from ..encoders.store import FeatureStore
+    from ..graph.observe import view_features
+
+    store = FeatureStore.open(run_paths(cfg).features(encoder_tag(cfg)), world)
+    return ObservationBuilder(world, store, view_features(world, store.object_features))
+
+
+@dataclass
+class TrainingContext:
+    """The training world, its observation builder and the navigator context."""
+
+    cfg: RunConfig
+    world: World
+    builder: ObservationBuilder
+    context: dict = field(default_factory=dict)
+
+    @property
+    def dims(self) -> InputDims:
+        return self.builder.dims
+
+    def make_navigator(self) -> Navigator:
+        """A fresh navigator (weights from the torch RNG: seed first for reproducibility)."""
+        nc = self.cfg.navigator
+        try:
+            return create_navigator(nc.name, self.dims, nc.options, **self.context)
+        except MissingArtifact as e:
+            raise InputError(self.context["graphs_dir"], "graphs", f"{e} (run `akgvp graph build`)", "missing") from None
+
+
+def navigator_context(cfg: RunConfig, train_world: World) -> dict:
+    """The artifacts navigators may use (see the module docstring)."""
+    from ..policy.priors import build_priors
+
+    ctx: dict = {"train_world": train_world, "priors": build_priors(train_world), "zero_shot": cfg.train.zero_shot}
+    gdir = run_paths(cfg).graphs(encoder_tag(cfg))
+    if cfg.train.zero_shot:
+        gdir = gdir / "zeroshot"
+    ctx["graphs_dir"] = gdir
+    if (gdir / "continuous").is_dir():
+        from ..graph.artifact import load_graphs
+
+        ctx["graphs"] = load_graphs(gdir)
+    return ctx
+
+
+def open_training(cfg: RunConfig) -> TrainingContext:
+    """Open the training split of the run's world with everything a navigator needs."""
+    paths = run_paths(cfg)
+    world = World.open(paths.scenes, get_profile(cfg.profile).scenes("train"))
+    return TrainingContext(cfg, world, open_builder(cfg, world), navigator_context(cfg, world))
+
+
+def open_episodes(cfg: RunConfig, split: str) -> tuple[list[Episode], World, ObservationBuilder]:
+    """The fixed episode list ``split`` (val | test | zeroshot-test), its world and builder."""
+    paths = run_paths(cfg)
+    episodes = load_episodes(Path(paths.episodes) / SPLIT_FILES[split])
+    names = list(dict.fromkeys(e.scene for e in episodes))
+    world = World.open(paths.scenes, names)
+    return episodes, world, open_builder(cfg, world)
+
+
+def count_parameters(model: torch.nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

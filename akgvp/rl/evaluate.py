@@ -1,0 +1,203 @@
+"""Evaluation on a fixed episode list (paper IV-A): SR, SPL, DTS overall and for L* >= 5.
+
+Episodes are stepped in batches with :class:`~akgvp.envs.vec.VecObjectNav` (each listed episode
+runs exactly once), at most ``max_steps`` actions (``max_steps_living_room`` in living rooms).
+
+Actions are *sampled* from the policy by default, as the released code does (its evaluation
+draws ``multinomial(softmax(logits))``): the policy is trained stochastic and greedy argmax
+tends to loop (e.g. rotating forever) where sampling escapes. ``greedy: true`` gives argmax.
+Sampling uses the Gumbel-max trick with noise drawn from
+``rng(seed, "eval", scene, target, start, index)`` per episode, so an episode's actions do not depend on the batch size or on which slot it ran in:
+the same checkpoint and seed give identical numbers.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..constants import ROOM_TYPES
+from ..envs.metrics import summarize
+from ..envs.trace import EpisodeTrace
+from ..envs.vec import VecObjectNav, step_states
+from ..io import atomic_write_bytes, atomic_write_json
+from ..seeding import rng
+from .a3c import _autocast, torch_threads
+from .checkpoint import load_checkpoint
+from .config import EvalConfig, RunConfig
+
+CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
+
+
+@dataclass
+class EvalResult:
+    """Metrics (SR, SPL, DTS, SR_L5, SPL_L5, episodes), the per-episode CSV and recorded traces."""
+
+    metrics: dict[str, float]
+    csv: Path | None
+    traces: list[EpisodeTrace] = field(default_factory=list)
+    rows: list[dict] = field(default_factory=list)
+
+
+class _Slot:
+    """What one env slot accumulates for its current episode."""
+
+    def __init__(self, episode: int, start_state: int, noise: np.ndarray | None, record: bool):
+        self.episode, self.noise, self.record = episode, noise, record
+        self.states, self.actions = [start_state], []
+        self.probs, self.values, self.rewards, self.zones = [], [], [], []
+
+
+def _limits(ec: EvalConfig) -> dict[str, int]:
+    return {rt: (ec.max_steps_living_room if rt == "living_room" else ec.max_steps) for rt in ROOM_TYPES}
+
+
+def _choose(logits: torch.Tensor, slots: list[_Slot | None], t: np.ndarray, greedy: bool) -> np.ndarray:
+    """Greedy argmax, or Gumbel-max sampling with each slot's own per-episode noise."""
+    lg = logits.float().numpy()
+    if greedy:
+        return lg.argmax(1)
+    g = np.stack([s.noise[min(int(ti), len(s.noise) - 1)] if s is not None else np.zeros(lg.shape[1]) for s, ti in zip(slots, t, strict=True)])
+    return (lg + g).argmax(1)
+
+
+def _zone(info: dict | None, key: str, i: int) -> int:
+    if not info or key not in info:
+        return -1
+    return int(info[key][i])
+
+
+def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: EvalConfig, *, seed: int = 0,
+                 record: list[int] | None = None, bf16: bool = False, navigator: str = "") -> tuple[list[dict], list[EpisodeTrace]]:
+    """Run every episode once; returns per-episode rows (in list order) and traces of ``record``."""
+    was_training = model.training
+    model.eval()
+    torch.manual_seed(seed)
+    record_set = set(record or [])
+    env = VecObjectNav(world, min(ec.batch, len(episodes)), episodes=episodes, max_steps=_limits(ec), seed=seed)
+    obs, state = env.reset(), None
+    slots: list[_Slot | None] = [None] * env.n
+    rows: list[dict] = []
+    traces: list[EpisodeTrace] = []
+    horizon = max(ec.max_steps, ec.max_steps_living_room)
+
+    def open_slot(i: int) -> None:
+        e = int(env.episode_id[i])
+        ep = episodes[e]
+        noise = None if ec.greedy else rng(seed, "eval", ep.scene, ep.target, ep.start, e).gumbel(size=(horizon, 6))
+        slots[i] = _Slot(e, world.local(int(obs.state[i]))[1], noise, e in record_set)
+
+    for i in np.flatnonzero(obs.active):
+        open_slot(int(i))
+    with torch.no_grad():
+        while not env.finished:
+            act = np.flatnonzero(obs.active)  # finished slots are left out of the forward pass
+            out, state = _forward(model, builder, obs, state, act, bf16)
+            actions = np.zeros(env.n, dtype=np.int64)
+            actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], ec.greedy)
+            probs = torch.softmax(out.logits.float(), 1).numpy()
+            post = step_states(world, obs.state, actions, obs.target)[0] - world.offsets[obs.scene]
+            nxt, reward, done, info = env.step(actions)
+            for j, i in enumerate(act):
+                _advance(slots[i], int(actions[i]), int(post[i]), probs[j], out, float(reward[i]), j)
+            for i in np.flatnonzero(done):
+                rows.append(_row(slots[i], episodes[slots[i].episode], info, i))
+                if slots[i].record:
+                    traces.append(_trace(slots[i], episodes[slots[i].episode], bool(info["success"][i]), navigator))
+                slots[i] = None
+            obs = nxt
+            for i in np.flatnonzero(obs.episode_start & obs.active):
+                open_slot(int(i))
+    model.train(was_training)
+    rows.sort(key=lambda r: r["episode"])
+    traces.sort(key=lambda tr: tr.extra["episode"])
+    return rows, traces
+
+
+def _forward(model, builder, obs, state, act: np.ndarray, bf16: bool):
+    """The navigator on the rows ``act`` only; returns its output and the full-batch state."""
+    sub = obs if len(act) == len(obs.active) else dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
+    rows = torch.from_numpy(act)
+    sub_state = None if state is None else {k: v[rows] for k, v in state.items()}
+    with _autocast(bf16):
+        out = model(builder(sub), sub_state)
+    if state is None:
+        return out, dict(out.state)
+    for k, v in out.state.items():
+        state[k][rows] = v.to(state[k].dtype)
+    return out, state
+
+
+def _advance(slot: _Slot, action: int, local_state: int, probs: np.ndarray, out, reward: float, i: int) -> None:
+    slot.actions.append(action)
+    slot.states.append(local_state)
+    if slot.record:
+        slot.probs.append(probs)
+        slot.values.append(float(out.value[i]))
+        slot.rewards.append(float(reward))
+        slot.zones.append((_zone(out.info, "current_zone", i), _zone(out.info, "subgoal_zone", i), _zone(out.info, "target_zone", i)))
+
+
+def _row(slot: _Slot, ep, info: dict, i: int) -> dict:
+    return {
+        "episode": slot.episode, "scene": ep.scene, "target": ep.target, "start": ep.start,
+        "actions": " ".join(map(str, slot.actions)), "success": bool(info["success"][i]),
+        "L": int(info["length"][i]), "L*": int(info["shortest"][i]) + 1, "shortest_moves": int(info["shortest"][i]),
+        "final_distance": float(info["final_distance"][i]),
+    }
+
+
+def _trace(slot: _Slot, ep, success: bool, navigator: str) -> EpisodeTrace:
+    zones = np.array(slot.zones, dtype=np.int64).reshape(-1, 3)
+    has_zones = bool((zones >= 0).any())
+    return EpisodeTrace(
+        scene=ep.scene, target=ep.target, states=slot.states, actions=slot.actions,
+        probs=np.array(slot.probs, dtype=np.float32).reshape(-1, 6), values=np.array(slot.values, dtype=np.float32),
+        rewards=np.array(slot.rewards, dtype=np.float32), success=success, navigator=navigator,
+        current_zone=zones[:, 0] if has_zones else None, subgoal_zone=zones[:, 1] if has_zones else None,
+        target_zone=int(zones[0, 2]) if has_zones else None, extra={"episode": slot.episode},
+    )
+
+
+def metrics_of(rows: list[dict]) -> dict[str, float]:
+    """SR, SPL, DTS, SR_L5, SPL_L5 of per-episode rows (:func:`akgvp.envs.metrics.summarize`)."""
+    col = {k: np.array([r[k] for r in rows]) for k in ("success", "shortest_moves", "L", "final_distance")}
+    return summarize(col["success"], col["shortest_moves"], col["L"], col["final_distance"])
+
+
+def write_csv(path: Path, rows: list[dict]) -> Path:
+    """The per-episode CSV, written atomically."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({**r, "final_distance": f"{r['final_distance']:.4f}", "success": int(r["success"])})
+    atomic_write_bytes(path, buf.getvalue().encode())
+    return path
+
+
+def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None) -> EvalResult:
+    """Evaluate ``checkpoint`` on ``cfg.eval.episodes``; writes ``episodes.csv`` and ``metrics.json``
+    under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers."""
+    from .context import open_episodes, open_training
+
+    ckpt = load_checkpoint(checkpoint)
+    model = open_training(cfg).make_navigator()
+    model.load_state_dict(ckpt["model"])
+    episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
+    with torch_threads(cfg.train.threads):
+        rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
+                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name)
+    metrics = metrics_of(rows)
+    out_dir = Path(out_dir)
+    path = write_csv(out_dir / "episodes.csv", rows)
+    atomic_write_json(out_dir / "metrics.json", {"metrics": metrics, "checkpoint": str(checkpoint),
+                                                 "episodes": cfg.eval.episodes, "seed": cfg.seed,
+                                                 "steps": int(ckpt["counters"].get("steps", 0))})
+    return EvalResult(metrics, path, traces, rows)

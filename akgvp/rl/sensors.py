@@ -1,0 +1,62 @@
+"""Environment observations -> navigator observations.
+
+The environment speaks in global state indices (:class:`~akgvp.envs.vec.EnvObs`); navigators
+read features (:class:`~akgvp.policy.base.Obs`). The builder gathers, per row: the image map of
+the state from the feature store, the target's object feature, the ground-truth visible goal
+categories and the current view's graph feature (eq. 1 on the current view,
+:func:`akgvp.graph.observe.view_features`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..envs.vec import EnvObs
+from ..policy.base import InputDims, Obs
+from ..scenes.world import World
+
+
+class ObservationBuilder:
+    """Turns :class:`EnvObs` (B rows) into :class:`Obs` tensors.
+
+    ``store`` has ``gather(global_states) -> (B, C, 7, 7) float16`` and ``object_features
+    (22, D)``; ``view_features = (view_feature (G, D) float32, has_object (G,) bool)`` over the
+    world's global states.
+    """
+
+    def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None):
+        self.world, self.store = world, store
+        self.object_features = torch.from_numpy(np.ascontiguousarray(store.object_features, dtype=np.float32))
+        d = self.object_features.shape[1]
+        if view_features is None:
+            view_features = (np.zeros((world.n_states, d), np.float32), np.zeros(world.n_states, bool))
+        vf, has = view_features
+        if vf.shape != (world.n_states, d) or has.shape != (world.n_states,):
+            raise ValueError(f"view features must be ({world.n_states}, {d}) and ({world.n_states},), got {vf.shape} and {has.shape}")
+        self.view_feature = torch.from_numpy(np.ascontiguousarray(vf, dtype=np.float32))
+        self.view_has_object = torch.from_numpy(np.asarray(has, dtype=bool))
+        self.visible = torch.from_numpy(np.asarray(world.category_visible, dtype=bool))
+
+    @property
+    def dims(self) -> InputDims:
+        """Input shapes for :func:`~akgvp.policy.base.create_navigator`."""
+        c, h, _ = (int(x) for x in self.store.image_shape)
+        return InputDims(img_channels=c, img_size=h, obj_dim=int(self.object_features.shape[1]))
+
+    def __call__(self, env_obs: EnvObs) -> Obs:
+        g = np.asarray(env_obs.state, dtype=np.int64)
+        gt = torch.from_numpy(g)
+        target = torch.from_numpy(np.asarray(env_obs.target, dtype=np.int64))
+        f_img = torch.from_numpy(np.asarray(self.store.gather(g))).float()
+        return Obs(
+            f_img=f_img,
+            f_obj=self.object_features[target],
+            target=target,
+            prev_action=torch.from_numpy(np.asarray(env_obs.prev_action, dtype=np.int64)),
+            room_type=torch.from_numpy(np.asarray(env_obs.room_type, dtype=np.int64)),
+            visible=self.visible[gt],
+            view_feature=self.view_feature[gt],
+            view_has_object=self.view_has_object[gt],
+            episode_start=torch.from_numpy(np.asarray(env_obs.episode_start, dtype=bool)),
+        )

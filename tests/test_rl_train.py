@@ -1,0 +1,149 @@
+"""A3C training end to end on toy scenes written to disk with the real pipeline stages:
+checkpoint/resume equality, best-on-val selection, the CLI, evaluation outputs, learning."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+from test_rl_toys import toy_setup
+from toys import toy_scene
+
+from akgvp.cli import main
+from akgvp.constants import room_type_of
+from akgvp.encoders import create_encoder
+from akgvp.encoders.store import build_store
+from akgvp.envs.episodes import sample_episodes, write_episodes
+from akgvp.paths import world_paths
+from akgvp.policy import create_navigator
+from akgvp.profiles import get_profile
+from akgvp.rl.a3c import Learner, SharedAdam
+from akgvp.rl.checkpoint import load_checkpoint
+from akgvp.rl.config import RunConfig
+from akgvp.rl.evaluate import evaluate
+from akgvp.rl.train import train
+from akgvp.scenes.contract import write_scene
+from akgvp.scenes.world import World
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    """The tiny profile's scene names filled with toy scenes; real episodes, features, graphs."""
+    root = tmp_path_factory.mktemp("data")
+    paths = world_paths("synthetic", "tiny", root)
+    prof = get_profile("tiny")
+    for i, name in enumerate(prof.all_scenes()):
+        sc = dataclasses.replace(toy_scene(name, 3 + i % 2, 2, image=8), room_type=room_type_of(name))
+        write_scene(paths.scene(name), sc)
+    for split, n in (("val", 2), ("test", 3)):
+        scenes = World.open(paths.scenes, prof.scenes(split)).scenes
+        write_episodes(paths.episodes / f"{split}.json", sample_episodes(scenes, n, 0, split), {"split": split})
+    enc = create_encoder("clip-rn50", "random-init", "tiny")
+    build_store(World.open(paths.scenes, prof.all_scenes()), enc, paths.features(enc.tag))
+    assert main(["graph", "build", "--profile", "tiny", "--data-root", str(root), "--zones", "2", "--no-figures"]) == 0
+    return root
+
+
+def _cfg(root, **train) -> RunConfig:
+    t = {"total_steps": 320, "workers": 1, "envs_per_worker": 4, "rollout": 8, "checkpoint_every": 96, "val_every": 192, **train}
+    return RunConfig.model_validate({"profile": "tiny", "data_root": str(root), "encoder": {"weights": "random-init"},
+                                     "train": t, "eval": {"max_steps": 12, "max_steps_living_room": 16, "batch": 4}})
+
+
+def _same_state(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+class Kill(Exception):
+    pass
+
+
+def test_resume_ends_where_an_uninterrupted_run_ends(data_root, tmp_path):
+    cfg = _cfg(data_root)
+    full = train(cfg, tmp_path / "full")
+
+    def kill_after_two(point, steps):
+        if steps >= 192:
+            raise Kill
+
+    with pytest.raises(Kill):
+        train(cfg, tmp_path / "killed", log=kill_after_two)
+    assert load_checkpoint(tmp_path / "killed/checkpoints/last.pt")["counters"]["steps"] < cfg.train.total_steps
+    resumed = train(cfg, tmp_path / "killed", resume=True)
+    a, b = load_checkpoint(full.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
+    assert a["counters"] == b["counters"] and a["counters"]["steps"] == full.steps >= 320
+    assert _same_state(a["model"], b["model"])
+    sa, sb = a["optimizer"]["state"], b["optimizer"]["state"]
+    assert all(_same_state(sa[k], sb[k]) for k in sa)
+    assert [p["steps"] for p in full.curves] == [p["steps"] for p in resumed.curves]
+    assert _same_state(load_checkpoint(full.best_checkpoint)["model"], load_checkpoint(resumed.best_checkpoint)["model"])
+
+
+def test_best_checkpoint_is_chosen_on_val(data_root, tmp_path):
+    res = train(_cfg(data_root), tmp_path / "run")
+    vals = [p for p in res.curves if "val_SR" in p]
+    assert len(vals) == 2  # at 192 and at the end
+    best = load_checkpoint(res.best_checkpoint)
+    best_point = max(vals, key=lambda p: (p["val_SR"], p["val_SPL"]))
+    assert best["extra"]["best_sr"] == best_point["val_SR"]
+    assert json.loads((tmp_path / "run/curves.json").read_text()) == res.curves
+
+
+def test_evaluate_writes_csv_and_is_deterministic(data_root, tmp_path):
+    cfg = _cfg(data_root, total_steps=64)
+    res = train(cfg, tmp_path / "run")
+    r1 = evaluate(res.best_checkpoint, cfg, tmp_path / "e1", record=[0, 2])
+    r2 = evaluate(res.best_checkpoint, cfg, tmp_path / "e2")
+    assert r1.metrics == r2.metrics and r1.csv.read_text() == r2.csv.read_text()
+    lines = r1.csv.read_text().splitlines()
+    assert lines[0] == "episode,scene,target,start,actions,success,L,L*,shortest_moves,final_distance"
+    assert len(lines) == 1 + 4 * 3
+    assert {t.extra["episode"] for t in r1.traces} == {0, 2}
+    tr = r1.traces[0]
+    assert len(tr.states) == len(tr.actions) + 1 and tr.probs.shape == (len(tr.actions), 6)
+    assert tr.current_zone is not None and len(tr.current_zone) == len(tr.actions)
+    saved = json.loads((tmp_path / "e1/metrics.json").read_text())["metrics"]
+    assert saved["SR"] == r1.metrics["SR"]
+
+
+def test_cli_train_and_evaluate(data_root, tmp_path, capsys):
+    cfg_file = tmp_path / "run.yaml"
+    cfg_file.write_text(json.dumps(_cfg(data_root, total_steps=32).model_dump(mode="json")))
+    assert main(["train", str(cfg_file), "--run-dir", str(tmp_path / "r"), "--quiet"]) == 0
+    assert main(["train", str(cfg_file), "--run-dir", str(tmp_path / "r")]) == 2  # refuses to overwrite
+    assert main(["evaluate", "--run-dir", str(tmp_path / "r"), "--checkpoint", "last", "--episodes", "val"]) == 0
+    out = capsys.readouterr().out
+    assert '"SR"' in out and (tmp_path / "r/eval/val-last/episodes.csv").is_file()
+
+
+def test_cli_config_errors_name_file_and_field(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("train:\n  total_steps: -3\n")
+    assert main(["train", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "train.total_steps" in err
+    bad.write_text("train: {workers: 1\n")
+    assert main(["train", str(bad), "--run-dir", str(tmp_path / "r")]) == 2
+    assert "line" in capsys.readouterr().err
+
+
+def test_reward_rises_on_a_toy_scene():
+    """A short training on one small toy room whose image features show the visible goals
+    (as an aligned encoder would): the success rate of training episodes rises."""
+    torch.manual_seed(0)
+    world, builder, graphs = toy_setup(3, 2, channels=24, side=2, dim=22, informative=True)
+    cfg = RunConfig.model_validate({"train": {"envs_per_worker": 16, "rollout": 10, "lr": 3e-3}})
+    nav = create_navigator("akgvp-base", builder.dims, {"hidden": 64, "lstm_layers": 1, "use_gra": False})
+    learner = Learner(cfg, world, builder, nav, nav, SharedAdam(nav.parameters(), lr=3e-3))
+    sr, reward = [], []
+    for chunk in range(11):
+        s = learner.run_chunk(chunk, chunk * 1600, (chunk + 1) * 1600)
+        sr.append(s["successes"] / s["episodes"])
+        reward.append(s["reward"] / s["episodes"])
+    assert np.mean(sr[-3:]) > 3 * np.mean(sr[:2]) + 0.1, sr
+    assert np.mean(reward[-3:]) > np.mean(reward[:2]) + 0.5, reward
