@@ -1,0 +1,43 @@
+# Table IV: the inputs of the low-level controller switched off one by one (AKGVP (CI);
+# the last row, everything on, is Table I's AKGVP (CI): 76.78).
+family: components
+table: IV
+title: Ablation of the components of the low-level controller's input
+world: synthetic
+profile: demo
+weights: {clip-rn50: random-init, imagenet-rn50: random-init}   # no download here; "pretrained" = openai / IMAGENET1K_V2
+seeds: [0, 1, 2]
+budget:
+  tiny:        # the test suite: seconds
+    train: {total_steps: 300, workers: 1, envs_per_worker: 4, val_every: 150, checkpoint_every: 150}
+    eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
+  demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds
+    train: {total_steps: 30000, workers: 1, envs_per_worker: 16, val_every: 10000, checkpoint_every: 5000}
+    eval: {batch: 64}
+  paper-size:  # the paper: 6 M episodes x 30 steps, 12 A3C workers
+    train: {total_steps: 180000000, workers: 12, envs_per_worker: 1, val_every: 1000000, checkpoint_every: 500000}
+base: ../experiments/base.yaml
+defaults:
+  navigator: {name: akgvp-ci}
+columns: [f_img, f_obj, f_gra, f_act]
+variants:
+  - name: f_obj only
+    reference: obj
+    columns: {f_img: "no", f_obj: "yes", f_gra: "no", f_act: "no"}
+    overrides: {navigator: {options: {use_img: false, use_obj: true, use_gra: false, use_act: false}}}
+  - name: f_img only
+    reference: img
+    columns: {f_img: "yes", f_obj: "no", f_gra: "no", f_act: "no"}
+    overrides: {navigator: {options: {use_img: true, use_obj: false, use_gra: false, use_act: false}}}
+  - name: f_img + f_obj
+    reference: img+obj
+    columns: {f_img: "yes", f_obj: "yes", f_gra: "no", f_act: "no"}
+    overrides: {navigator: {options: {use_img: true, use_obj: true, use_gra: false, use_act: false}}}
+  - name: f_img + f_obj + f_gra
+    reference: img+obj+gra
+    columns: {f_img: "yes", f_obj: "yes", f_gra: "yes", f_act: "no"}
+    overrides: {navigator: {options: {use_img: true, use_obj: true, use_gra: true, use_act: false}}}
+  - name: all four
+    reference: img+obj+gra+act
+    columns: {f_img: "yes", f_obj: "yes", f_gra: "yes", f_act: "yes"}
+    overrides: {navigator: {options: {use_img: true, use_obj: true, use_gra: true, use_act: true}}}

@@ -1,0 +1,43 @@
+# Table III: pre-training of the aligned encoder (ImageNet / CLIP) x frozen or trained in the loop.
+# Rows are AKGVP (CI), the navigator of the paper's CLIP-frozen row (76.78 = Table I's CI).
+family: pretraining
+table: III
+title: Ablation of the pre-training of the aligned encoder
+world: synthetic
+profile: demo
+weights: {clip-rn50: random-init, imagenet-rn50: random-init}   # no download here; "pretrained" = openai / IMAGENET1K_V2
+seeds: [0, 1, 2]
+base: ../experiments/base.yaml
+defaults:
+  navigator: {name: akgvp-ci}
+budget:
+  tiny:        # the test suite: seconds
+    train: {total_steps: 300, workers: 1, envs_per_worker: 4, val_every: 150, checkpoint_every: 150}
+    eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
+  demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds
+    train: {total_steps: 30000, workers: 1, envs_per_worker: 16, val_every: 10000, checkpoint_every: 5000}
+    eval: {batch: 64}
+  paper-size:  # the paper: 6 M episodes x 30 steps, 12 A3C workers
+    train: {total_steps: 180000000, workers: 12, envs_per_worker: 1, val_every: 1000000, checkpoint_every: 500000}
+columns: [Pre-training, Frozen]
+variants:
+  - name: ImageNet, frozen
+    reference: ImageNet, frozen
+    columns: {Pre-training: ImageNet, Frozen: "yes"}
+    overrides: {encoder: {name: imagenet-rn50, frozen: true}}
+  - name: ImageNet, trained
+    reference: ImageNet, trained
+    columns: {Pre-training: ImageNet, Frozen: "no"}
+    overrides: {encoder: {name: imagenet-rn50, frozen: false}}
+    budget: &unfrozen   # a trained RN50 trunk costs ~100x a frozen one per step on a CPU
+      tiny: {train: {total_steps: 60, val_every: 60, checkpoint_every: 60}}
+      demo: {train: {total_steps: 1000, val_every: 1000, checkpoint_every: 500}}
+  - name: CLIP, frozen
+    reference: CLIP, frozen
+    columns: {Pre-training: CLIP, Frozen: "yes"}
+    overrides: {encoder: {name: clip-rn50, frozen: true}}
+  - name: CLIP, trained
+    reference: CLIP, trained
+    columns: {Pre-training: CLIP, Frozen: "no"}
+    overrides: {encoder: {name: clip-rn50, frozen: false}}
+    budget: *unfrozen

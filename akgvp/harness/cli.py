@@ -1,0 +1,120 @@
+"""``akgvp spec check | run | tables | sweep``: the harness's commands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import InputError
+from ..spec import ExperimentSpec, RunJob, check, expand, with_overrides
+
+DEFAULT_SPECS = ("experiments/main.yaml", "experiments/zeroshot.yaml", "ablations/pretraining.yaml", "ablations/components.yaml")
+
+
+def _matrix_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", help="override the spec's profile (tiny | demo | paper-size)")
+    p.add_argument("--world", help="override the spec's world (synthetic | thor | savn)")
+    p.add_argument("--weights", help="CLIP RN50 weights (random-init | openai | pretrained | FILE)")
+    p.add_argument("--imagenet-weights", help="ImageNet RN50 weights (random-init | IMAGENET1K_V2 | pretrained | FILE)")
+    p.add_argument("--seeds", type=int, nargs="+", help="override the spec's seeds")
+    p.add_argument("--variant", action="append", help="only this row (repeatable)")
+    p.add_argument("--data-root", help="data root (default $AKGVP_DATA or ./data)")
+    p.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
+
+
+def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJob]]:
+    """Check the spec file, apply the command-line switches, expand it into runs."""
+    spec, _ = check(path)
+    weights = {k: v for k, v in {"clip-rn50": args.weights, "imagenet-rn50": args.imagenet_weights}.items() if v}
+    spec = with_overrides(spec, profile=args.profile, world=args.world, weights=weights, seeds=args.seeds,
+                          variants=args.variant, data_root=args.data_root, file=path)
+    return spec, expand(spec, path)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    for path in args.files:
+        spec, jobs = check(path)
+        print(f"{path}: OK — Table {spec.table} ({spec.family}), {len(spec.variants)} variants x "
+              f"{len(spec.seeds)} seeds = {len(jobs)} runs, profile {spec.profile}, world {spec.world}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .runner import die_with_parent, run_jobs, write_summary
+
+    if args.die_with_parent:
+        die_with_parent()
+    jobs = [j for f in args.files for j in load(f, args)[1]]
+    outcomes = run_jobs(jobs, runs_root=args.runs_root, tracking_uri=args.tracking_uri, parallel=args.jobs,
+                        executor=args.executor, address=args.address, show_progress=not args.no_progress)
+    if args.summary:
+        write_summary(args.summary, outcomes)
+    failed = [o for o in outcomes if o.status == "failed"]
+    for o in failed:
+        print(f"akgvp: run failed: {o.job.run_name} ({o.run_id}): {o.error}", file=sys.stderr)
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("finished", "skipped", "failed")}
+    print(f"runs: {counts['finished']} finished, {counts['skipped']} skipped (already FINISHED), {counts['failed']} failed")
+    return 1 if failed else 0
+
+
+def cmd_tables(args: argparse.Namespace) -> int:
+    from . import tables
+    from .tracking import default_tracking_uri
+
+    uri = default_tracking_uri(args.tracking_uri)
+    for path in args.files or DEFAULT_SPECS:
+        spec, jobs = load(path, args)
+        for f in tables.write(spec, jobs, uri, args.out):
+            print(f)
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import sweep
+
+    spec, _ = load(args.file, args)
+    if not spec.sweep.params:
+        raise InputError(args.file, "sweep.params", "at least one searchable hyperparameter", [])
+    study = sweep(spec, args.file, args.trials, storage=args.storage, study_name=args.study_name,
+                  tracking_uri=args.tracking_uri, runs_root=args.runs_root)
+    done = [t for t in study.trials if t.value is not None]
+    if done:
+        print(f"best val {spec.sweep.objective} = {study.best_value:.4f} with {study.best_params}")
+    print(f"trials: {len(study.trials)} in study {study.study_name}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("spec", help="experiment specs")
+    ss = p.add_subparsers(dest="spec_command", metavar="SPEC_COMMAND", required=True)
+    c = ss.add_parser("check", help="validate spec files (errors name file, field path, expectation)")
+    c.add_argument("files", nargs="+")
+    c.set_defaults(func=cmd_check)
+
+    r = sub.add_parser("run", help="run every variant x seed of specs (skips FINISHED, resumes killed runs)")
+    r.add_argument("files", nargs="+")
+    _matrix_args(r)
+    r.add_argument("--jobs", "-j", type=int, default=1, help="parallel runs (process pool size)")
+    r.add_argument("--executor", choices=("local", "ray", "inline"), default="local")
+    r.add_argument("--address", help="Ray cluster address (with --executor ray), e.g. ray://head:10001 or auto")
+    r.add_argument("--runs-root", type=Path, default=Path("runs"))
+    r.add_argument("--summary", type=Path, help="write a JSON summary of all runs here (atomic)")
+    r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--die-with-parent", action="store_true", help="exit when the parent process dies (kill -9 of dvc repro stops the runs too)")
+    r.set_defaults(func=cmd_run)
+
+    t = sub.add_parser("tables", help="write Tables I-IV (md, csv, tex, plots) from the MLflow runs")
+    t.add_argument("files", nargs="*", help=f"spec files (default: {' '.join(DEFAULT_SPECS)})")
+    _matrix_args(t)
+    t.add_argument("--out", type=Path, default=Path("reports/tables"))
+    t.set_defaults(func=cmd_tables)
+
+    w = sub.add_parser("sweep", help="Optuna over a spec's searchable hyperparameters (val SR)")
+    w.add_argument("file")
+    _matrix_args(w)
+    w.add_argument("--trials", type=int, default=10)
+    w.add_argument("--storage", help="Optuna storage URL (default sqlite:///optuna.db; an RDB URL for many workers)")
+    w.add_argument("--study-name")
+    w.add_argument("--runs-root", type=Path, default=Path("runs"))
+    w.set_defaults(func=cmd_sweep)

@@ -1,0 +1,119 @@
+"""``akgvp sweep``: Optuna over the hyperparameters a spec marks searchable, on val SR.
+
+Each trial is one run (:func:`akgvp.harness.runner.run_one`) of the sweep's variant with the
+spec's first seed, evaluated on the val episodes, and one MLflow run in the experiment
+``akgvp-<family>-sweep``. The intermediate key (``sweep.intermediate``, e.g. ``val/SR``) of the
+training log is reported to Optuna, and the median pruner stops hopeless trials (their MLflow run
+ends KILLED, tagged pruned). Storage: sqlite ``optuna.db`` in the project, or any RDB URL so many
+workers share one study.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..rl.config import RunConfig
+from ..spec import ExperimentSpec, RunJob, SearchParam, deep_merge, digest, resolve, slug
+from .runner import Backend, run_one
+from .tracking import RunTracker, Tracking
+
+
+def default_storage(explicit: str | None = None) -> str:
+    """``explicit``, else ``sqlite:///<cwd>/optuna.db``."""
+    return explicit or f"sqlite:///{Path('optuna.db').resolve()}"
+
+
+def suggest(trial, p: SearchParam):
+    """One value of ``p`` from the trial (Optuna distributions by kind)."""
+    if p.kind == "categorical":
+        return trial.suggest_categorical(p.path, p.choices)
+    if p.kind == "int":
+        return trial.suggest_int(p.path, int(p.low), int(p.high), log=p.log)
+    return trial.suggest_float(p.path, p.low, p.high, log=p.log)
+
+
+def nested(path: str, value) -> dict:
+    """``("train.lr", 1e-4) -> {"train": {"lr": 1e-4}}``."""
+    out: dict = {}
+    cur = out
+    *head, last = path.split(".")
+    for part in head:
+        cur = cur.setdefault(part, {})
+    cur[last] = value
+    return out
+
+
+def trial_config(base: RunConfig, values: dict) -> RunConfig:
+    """``base`` with the sampled values, evaluated on the val episodes (never on test)."""
+    data = base.model_dump(mode="json")
+    for path, v in values.items():
+        data = deep_merge(data, nested(path, v))
+    data = deep_merge(data, {"eval": {"episodes": "val"}})
+    return RunConfig.model_validate(data)
+
+
+class PruningTracker(RunTracker):
+    """A RunTracker that also reports the intermediate metric to the trial and prunes."""
+
+    def __init__(self, uri: str, run_id: str, trial, key: str):
+        super().__init__(uri, run_id)
+        self.trial, self.key = trial, key
+
+    def log_metrics(self, metrics: dict[str, float], step: int = 0) -> None:
+        import optuna
+
+        super().log_metrics(metrics, step)
+        if self.key in metrics:
+            self.trial.report(float(metrics[self.key]), int(step))
+            if self.trial.should_prune():
+                raise optuna.TrialPruned(f"{self.key}={metrics[self.key]} at step {step}")
+
+
+def _objective(spec: ExperimentSpec, spec_path: Path, tracking: Tracking, runs_root: Path, backend: Backend | None):
+    import optuna
+
+    name = spec.sweep.variant or spec.variants[0].name
+    variant = next(v for v in spec.variants if v.name == name)
+    base = resolve(spec, spec_path, variant, spec.seeds[0])
+
+    def objective(trial) -> float:
+        cfg = trial_config(base, {p.path: suggest(trial, p) for p in spec.sweep.params})
+        d = digest(cfg)
+        job = RunJob(f"{spec.family}-sweep", spec.table, f"{name} trial {trial.number}", cfg.seed, cfg, d)
+        action, run_id = tracking.claim(job)
+        if action == "skip":  # the same configuration already finished: reuse its number
+            return float(tracking.client.get_run(run_id).data.metrics[spec.sweep.objective])
+        tracker = PruningTracker(tracking.uri, run_id, trial, spec.sweep.intermediate)
+        tracker.start(job)
+        tracking.client.set_tag(run_id, "akgvp.optuna_trial", str(trial.number))
+        try:
+            metrics = run_one(cfg, runs_root / job.family / slug(name) / d[:12], tracker, backend)
+        except optuna.TrialPruned:
+            tracking.client.set_tag(run_id, "akgvp.pruned", "true")
+            tracker.finish("KILLED")
+            raise
+        except BaseException:
+            tracker.finish("FAILED")
+            raise
+        tracker.finish("FINISHED")
+        return float(metrics[spec.sweep.objective])
+
+    return objective
+
+
+def sweep(spec: ExperimentSpec, spec_path: str | Path, trials: int, *, storage: str | None = None,
+          study_name: str | None = None, tracking_uri: str | None = None, runs_root: str | Path = "runs",
+          backend: Backend | None = None):
+    """Run ``trials`` more trials of the spec's sweep; returns the Optuna study."""
+    import optuna
+
+    name = spec.sweep.variant or spec.variants[0].name
+    study = optuna.create_study(
+        study_name=study_name or f"akgvp-{spec.family}-{slug(name)}-{spec.profile}",
+        storage=default_storage(storage), direction="maximize", load_if_exists=True,
+        sampler=optuna.samplers.TPESampler(seed=spec.seeds[0]),
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=0),
+    )
+    objective = _objective(spec, Path(spec_path), Tracking(tracking_uri), Path(runs_root).resolve(), backend)
+    study.optimize(objective, n_trials=trials, catch=())
+    return study

@@ -1,0 +1,254 @@
+"""The paper's Tables I-IV from the MLflow runs: Markdown, CSV and LaTeX, with plots beside them.
+
+A table's rows are the spec's variants; its runs are the FINISHED MLflow runs whose digest is one
+of the spec's expanded runs (so tiny, demo and paper runs in one database never mix). Each cell is
+mean ± std over seeds, std the SAMPLE standard deviation (ddof = 1; the paper does not say which;
+a single seed has no std and prints "n=1"). SR and SPL are printed in %, DTS in metres, like the
+paper; the paper's published numbers stand in a labelled reference column, never in place of ours.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..io import atomic_write_bytes
+from ..spec import ExperimentSpec, RunJob
+from .tracking import RANDOM_INIT_WARNING, TAG, experiment_name
+
+METRICS: tuple[str, ...] = ("SR", "SPL", "DTS")
+PERCENT: frozenset[str] = frozenset({"SR", "SPL"})
+FINAL_KEYS: frozenset[str] = frozenset({"SR", "SPL", "DTS", "SR_L5", "SPL_L5", "train_steps"})
+
+
+def paper_tables() -> dict:
+    """The paper's published numbers (akgvp/harness/paper_tables.json, source inside)."""
+    return json.loads(resources.files("akgvp.harness").joinpath("paper_tables.json").read_text())
+
+
+def mean_std(values: list[float] | np.ndarray) -> tuple[float, float]:
+    """Mean and sample std (ddof=1) of the per-seed values; std is NaN for fewer than 2 seeds."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        return math.nan, math.nan
+    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else math.nan
+
+
+def cell(mean: float, std: float, metric: str, n: int) -> str:
+    """``"73.63 ± 0.56"`` (SR/SPL as % from fractions, DTS in m); ``"—"`` without runs."""
+    if n == 0 or math.isnan(mean):
+        return "—"
+    k = 100.0 if metric in PERCENT else 1.0
+    return f"{mean * k:.2f} ± {std * k:.2f}" if n > 1 else f"{mean * k:.2f} (n=1)"
+
+
+def ref_cell(ref: list | None) -> str:
+    if not ref:
+        return ""
+    return f"{ref[0]:.2f}" if ref[1] is None else f"{ref[0]:.2f} ± {ref[1]:.2f}"
+
+
+def load_runs(uri: str, spec: ExperimentSpec, jobs: list[RunJob]) -> pd.DataFrame:
+    """FINISHED runs of the spec's family whose digest is one of ``jobs`` (mlflow.search_runs)."""
+    import mlflow
+
+    mlflow.set_tracking_uri(uri)
+    df = mlflow.search_runs(experiment_names=[experiment_name(spec.family)],
+                            filter_string="attributes.status = 'FINISHED'", output_format="pandas")
+    col = f"tags.{TAG}digest"
+    if df.empty or col not in df:
+        return pd.DataFrame(columns=["run_id", col])
+    return df[df[col].isin({j.digest for j in jobs})].drop_duplicates(col)
+
+
+@dataclass
+class Table:
+    """One assembled table: the frame of printed cells plus the numbers behind them."""
+
+    spec: ExperimentSpec
+    frame: pd.DataFrame
+    stats: pd.DataFrame
+    provenance: dict[str, str]
+
+
+def aggregate(spec: ExperimentSpec, runs: pd.DataFrame) -> pd.DataFrame:
+    """Per variant: n seeds, steps, mean and sample std of each metric (fractions / metres)."""
+    rows = []
+    for v in spec.variants:
+        sub = runs[runs.get(f"tags.{TAG}variant", pd.Series(dtype=str)) == v.name] if len(runs) else runs
+        row: dict = {"variant": v.name, "n": len(sub)}
+        steps = sub.get("metrics.train_steps", pd.Series(dtype=float)).dropna()
+        row["steps"] = int(steps.mean()) if len(steps) else None
+        for m in METRICS:
+            row[f"{m}_mean"], row[f"{m}_std"] = mean_std(sub.get(f"metrics.{m}", pd.Series(dtype=float)).dropna().to_numpy())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
+    paper = paper_tables()["tables"][spec.table]
+    out = []
+    for v, (_, s) in zip(spec.variants, stats.iterrows(), strict=True):
+        row = {"Navigator": v.name, **{c: v.columns.get(c, "") for c in spec.columns}, "Seeds": str(s["n"]),
+               "Steps": "" if s["steps"] is None or pd.isna(s["steps"]) else f"{int(s['steps']):,}"}
+        row.update({f"{m} ours": cell(s[f"{m}_mean"], s[f"{m}_std"], m, s["n"]) for m in METRICS})
+        ref = paper.get(v.reference, {}) if v.reference else {}
+        row.update({f"{m} paper": ref_cell(ref.get(m)) for m in METRICS})
+        out.append(row)
+    used = {v.reference for v in spec.variants}
+    for name, ref in paper.items():
+        if name not in used and ref.get("paper_only"):
+            row = {"Navigator": f"{name} (paper only)", **{c: "" for c in spec.columns}, "Seeds": "", "Steps": ""}
+            row.update({f"{m} ours": "" for m in METRICS} | {f"{m} paper": ref_cell(ref.get(m)) for m in METRICS})
+            out.append(row)
+    return pd.DataFrame(out)
+
+
+def _distinct(runs: pd.DataFrame, tag: str) -> str:
+    col = f"tags.{TAG}{tag}"
+    if col not in runs or runs.empty:
+        return "—"
+    return ", ".join(sorted({str(x) for x in runs[col].dropna()}))
+
+
+def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> dict[str, str]:
+    """What the header states: world, weights, profile, budget, seeds, commit, runs found."""
+    weights = _distinct(runs, "weights_stamp")
+    budgets = sorted({j.cfg.train.total_steps for j in jobs})
+    prov = {
+        "table": f"Table {spec.table}: {spec.title}", "world": spec.world, "profile": spec.profile,
+        "weights": weights + (f"  ** {RANDOM_INIT_WARNING} **" if "random-init" in weights else ""),
+        "budget": " / ".join(f"{b:,}" for b in budgets) + " training env steps per run (per row in 'Steps')",
+        "seeds": ", ".join(str(s) for s in spec.seeds), "commit": _distinct(runs, "git_commit"),
+        "runs": f"{len(runs)} finished of {len(jobs)} expected",
+        "std": "± is the sample standard deviation over seeds (ddof=1); the paper does not say which",
+        "units": "SR and SPL in %, DTS in m",
+        "reference": "'paper' columns: published numbers (Xu et al., ICRA 2024), not ours",
+    }
+    return prov
+
+
+def build(spec: ExperimentSpec, jobs: list[RunJob], uri: str) -> Table:
+    runs = load_runs(uri, spec, jobs)
+    stats = aggregate(spec, runs)
+    return Table(spec, _frame(spec, stats), stats, provenance(spec, jobs, runs))
+
+
+def to_markdown(t: Table) -> str:
+    head = [f"# Table {t.spec.table}: {t.spec.title}", ""]
+    head += [f"- **{k}**: {v}" for k, v in t.provenance.items() if k != "table"] + [""]
+    cols = list(t.frame.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in t.frame.itertuples(index=False)]
+    return "\n".join(head + lines) + "\n"
+
+
+def to_csv(t: Table) -> str:
+    head = "".join(f"# {k}: {v}\n" for k, v in t.provenance.items())
+    return head + t.frame.to_csv(index=False)
+
+
+def _tex(s: str) -> str:
+    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"), ("#", r"\#"), ("±", r"$\pm$"), ("—", "--")):
+        s = s.replace(a, b)
+    return s
+
+
+def to_latex(t: Table) -> str:
+    cols = list(t.frame.columns)
+    head = "".join(f"% {k}: {v}\n" for k, v in t.provenance.items())
+    lines = [r"\begin{table}[t]", r"\centering\footnotesize", rf"\caption{{{_tex(t.spec.title)} (ours vs.\ paper)}}",
+             r"\begin{tabular}{l" + "r" * (len(cols) - 1) + "}", r"\toprule",
+             " & ".join(_tex(c) for c in cols) + r" \\", r"\midrule"]
+    lines += [" & ".join(_tex(str(x)) for x in r) + r" \\" for r in t.frame.itertuples(index=False)]
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return head + "\n".join(lines) + "\n"
+
+
+def _save_fig(fig, path: Path) -> None:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def plot_bars(t: Table, path: Path) -> None:
+    """Bars with error bars (sample std) per metric, ours beside the paper's reference."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paper = paper_tables()["tables"][t.spec.table]
+    names = [v.name for v in t.spec.variants]
+    x = np.arange(len(names))
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(4.2 * len(METRICS), 3.6))
+    for ax, m in zip(axes, METRICS, strict=True):
+        k = 100.0 if m in PERCENT else 1.0
+        mean = t.stats[f"{m}_mean"].to_numpy() * k
+        std = np.nan_to_num(t.stats[f"{m}_std"].to_numpy() * k)
+        ref = np.array([paper.get(v.reference or "", {}).get(m, [np.nan])[0] for v in t.spec.variants], dtype=float)
+        ax.bar(x - 0.2, mean, 0.4, yerr=std, capsize=3, label="ours (mean ± std)")
+        ax.bar(x + 0.2, ref, 0.4, color="lightgray", label="paper (reference)")
+        ax.set_title(f"{m} ({'%' if m in PERCENT else 'm'})")
+        ax.set_xticks(x, names, rotation=40, ha="right", fontsize=8)
+    axes[0].legend(fontsize=7)
+    w = t.provenance["weights"].split("  **")[0]
+    loud = "  — RANDOM-INIT WEIGHTS, not the paper's" if "random-init" in w else ""
+    fig.suptitle(f"Table {t.spec.table}: {t.spec.title}  [{t.spec.world}/{t.spec.profile}, {w}{loud}]", fontsize=9)
+    _save_fig(fig, path)
+    plt.close(fig)
+
+
+def curve_keys(keys: list[str]) -> list[str]:
+    """Training-curve metrics to plot: val SR and reward first, else the first two logged."""
+    curves = [k for k in keys if k not in FINAL_KEYS]
+    preferred = [k for k in curves if "sr" in k.lower() and "val" in k.lower()] + [k for k in curves if "reward" in k.lower()]
+    return (list(dict.fromkeys(preferred)) or curves)[:2]
+
+
+def plot_curves(t: Table, runs: pd.DataFrame, uri: str, path: Path) -> None:
+    """Learning curves per variant (one line per seed) of the logged training metrics."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mlflow.tracking import MlflowClient
+
+    keys = curve_keys([c.removeprefix("metrics.") for c in runs.columns if c.startswith("metrics.")])
+    fig, axes = plt.subplots(1, max(1, len(keys)), figsize=(5.5 * max(1, len(keys)), 3.6), squeeze=False)
+    client = MlflowClient(uri)
+    for ax, key in zip(axes[0], keys, strict=False):
+        for i, v in enumerate(t.spec.variants):
+            sub = runs[runs[f"tags.{TAG}variant"] == v.name] if len(runs) else runs
+            for j, run_id in enumerate(sub["run_id"]):
+                h = sorted((m.step, m.value) for m in client.get_metric_history(run_id, key))
+                if h:
+                    ax.plot(*zip(*h, strict=True), color=f"C{i % 10}", lw=1, label=v.name if j == 0 else None)
+        ax.set_title(key)
+        ax.set_xlabel("env steps")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"Table {t.spec.table}: learning curves per variant (one line per seed)", fontsize=9)
+    _save_fig(fig, path)
+    plt.close(fig)
+
+
+def write(spec: ExperimentSpec, jobs: list[RunJob], uri: str, out_dir: str | Path = "reports") -> list[Path]:
+    """Write ``table<N>-<family>.{md,csv,tex}`` and its ``-bars.png`` / ``-curves.png``."""
+    out_dir = Path(out_dir)
+    t = build(spec, jobs, uri)
+    stem = out_dir / f"table{spec.table}-{spec.family}"
+    files = {stem.with_suffix(".md"): to_markdown(t), stem.with_suffix(".csv"): to_csv(t), stem.with_suffix(".tex"): to_latex(t)}
+    for p, text in files.items():
+        atomic_write_bytes(p, text.encode())
+    bars, curves = out_dir / f"{stem.name}-bars.png", out_dir / f"{stem.name}-curves.png"
+    plot_bars(t, bars)
+    plot_curves(t, load_runs(uri, spec, jobs), uri, curves)
+    return [*files, bars, curves]

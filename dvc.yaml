@@ -1,0 +1,78 @@
+# scenes -> episodes -> features (one per encoder) -> graph (one per encoder) -> the four
+# families -> tables. A family's runs are logged to MLflow (mlflow.db); its stage output is the
+# run summary, so `dvc repro` reruns a family only when its spec or its data changed, and the
+# runner inside skips every run whose digest already FINISHED (a killed repro resumes).
+vars:
+  - params.yaml
+stages:
+  scenes:
+    cmd: akgvp ${scenes_cmd} --profile ${profile}
+    params: [profile, world, scenes_cmd]
+    outs:
+      - data/${world}/${profile}/scenes
+  episodes:
+    cmd: akgvp episodes build --profile ${profile} --world ${world}
+    deps:
+      - data/${world}/${profile}/scenes
+    outs:
+      - data/${world}/${profile}/episodes
+  features-clip:
+    cmd: akgvp features build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights}
+    params: [weights]
+    deps:
+      - data/${world}/${profile}/scenes
+    outs:
+      - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
+  features-imagenet:
+    cmd: akgvp features build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights}
+    params: [imagenet_weights]
+    deps:
+      - data/${world}/${profile}/scenes
+    outs:
+      - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
+  graph-clip:
+    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --zones ${zones} --no-figures
+    deps:
+      - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
+    outs:
+      - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}
+  graph-imagenet:
+    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights} --zones ${zones} --no-figures
+    deps:
+      - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
+    outs:
+      - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
+  family:
+    foreach:
+      main: experiments/main.yaml
+      zeroshot: experiments/zeroshot.yaml
+      pretraining: ablations/pretraining.yaml
+      components: ablations/components.yaml
+    do:
+      cmd: >-
+        akgvp run ${item} --profile ${profile} --world ${world} --weights ${weights}
+        --imagenet-weights ${imagenet_weights} --jobs ${jobs} --die-with-parent --summary reports/runs/${key}.json
+      params: [jobs]
+      deps:
+        - ${item}
+        - experiments/base.yaml
+        - data/${world}/${profile}/episodes
+        - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}
+        - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
+      outs:
+        - reports/runs/${key}.json:
+            cache: false
+  tables:
+    cmd: >-
+      akgvp tables --profile ${profile} --world ${world} --weights ${weights}
+      --imagenet-weights ${imagenet_weights} --out reports/tables
+    deps:
+      - reports/runs/main.json
+      - reports/runs/zeroshot.json
+      - reports/runs/pretraining.json
+      - reports/runs/components.json
+      - akgvp/harness/tables.py
+      - akgvp/harness/paper_tables.json
+    outs:
+      - reports/tables:
+          cache: false

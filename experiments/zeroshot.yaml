@@ -1,0 +1,50 @@
+# Table II: zero-shot navigation (6 categories held out of training, tested on them only).
+family: zeroshot
+table: II
+title: Zero-shot navigation performance comparison
+world: synthetic
+profile: demo
+weights: {clip-rn50: random-init, imagenet-rn50: random-init}   # no download here; "pretrained" = openai / IMAGENET1K_V2
+seeds: [0, 1, 2]
+base: base.yaml
+defaults:
+  train: {zero_shot: true}
+  eval: {episodes: zeroshot-test}
+budget:
+  tiny:        # the test suite: seconds
+    train: {total_steps: 300, workers: 1, envs_per_worker: 4, val_every: 150, checkpoint_every: 150}
+    eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
+  demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds
+    train: {total_steps: 30000, workers: 1, envs_per_worker: 16, val_every: 10000, checkpoint_every: 5000}
+    eval: {batch: 64}
+  paper-size:  # the paper: 6 M episodes x 30 steps, 12 A3C workers
+    train: {total_steps: 180000000, workers: 12, envs_per_worker: 1, val_every: 1000000, checkpoint_every: 500000}
+variants:
+  - name: Baseline
+    reference: Baseline
+    overrides: {navigator: {name: baseline}}
+  - name: EmbCLIP
+    reference: EmbCLIP
+    overrides: {navigator: {name: embclip}}
+  - name: HOZ
+    reference: HOZ
+    overrides: {navigator: {name: hoz}}
+  - name: L-sTDE
+    reference: L-sTDE
+    overrides: {navigator: {name: lstde}}
+  - name: AKGVP (Base)
+    reference: AKGVP (Base)
+    overrides: {navigator: {name: akgvp-base}}
+  - name: AKGVP (CI)
+    reference: AKGVP (CI)
+    overrides: {navigator: {name: akgvp-ci}}
+# akgvp sweep: tuned on val SR, pruned on the intermediate val SR. M zones and epsilon are not
+# listed: the graph artifact is built ahead by `akgvp graph build --zones --epsilon`, not per run.
+sweep:
+  variant: AKGVP (Base)
+  objective: SR
+  intermediate: val_SR
+  params:
+    - {path: navigator.options.dropout, kind: float, low: 0.0, high: 0.5}
+    - {path: train.lr, kind: float, low: 1.0e-5, high: 1.0e-3, log: true}
+    - {path: train.entropy_coef, kind: float, low: 1.0e-3, high: 0.05, log: true}

@@ -1,0 +1,369 @@
+"""The runner: MLflow logging, idempotent skip, resume of failed and kill -9'd runs, no duplicates.
+
+The train/evaluate calls are replaced by the small double below (passed explicitly as a
+``Backend``); the tiny-profile runs of every family with the real ones are in test_families.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from akgvp.harness.runner import Backend, run_jobs
+from akgvp.harness.tracking import Tracking, experiment_name
+from akgvp.io import atomic_write_json
+from akgvp.rl.evaluate import EvalResult
+from akgvp.rl.train import TrainResult
+from akgvp.spec import check
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+HERE = Path(__file__).resolve().parent
+
+SPEC = """\
+family: main
+table: I
+title: harness test
+profile: tiny
+seeds: [0, 1]
+budget: {tiny: {train: {total_steps: 40, checkpoint_every: 10, val_every: 20}}}
+variants:
+  - {name: Alpha, overrides: {navigator: {name: baseline}}}
+  - {name: Beta, overrides: {navigator: {name: akgvp-base}}}
+"""
+
+
+def fake_train(cfg, run_dir, log=None, resume=True):
+    """Counts steps in chunks of checkpoint_every with a resumable JSON checkpoint; logs curves.
+    ``FAKE_SLEEP`` seconds per chunk; a file ``fail-once`` in the run dir fails it once midway."""
+    run_dir = Path(run_dir)
+    ck = run_dir / "checkpoints" / "last.json"
+    steps = json.loads(ck.read_text())["steps"] if resume and ck.is_file() else 0
+    with open(run_dir / "calls.log", "a") as f:
+        f.write(f"{os.getpid()} start {steps}\n")
+    while steps < cfg.train.total_steps:
+        time.sleep(float(os.environ.get("FAKE_SLEEP", "0")))
+        steps += cfg.train.checkpoint_every
+        atomic_write_json(ck, {"steps": steps})
+        point = {"train_reward": steps / 100 + cfg.seed}
+        if steps % cfg.train.val_every == 0:
+            point["val_SR"] = steps / cfg.train.total_steps / 2
+        if log:
+            log(point, steps)
+        if (run_dir / "fail-once").is_file() and steps >= cfg.train.total_steps // 2:
+            (run_dir / "fail-once").unlink()
+            raise RuntimeError("simulated crash")
+    return TrainResult(ck, ck, steps, [])
+
+
+def fake_metrics(cfg) -> dict[str, float]:
+    k = 0.1 if cfg.navigator.name == "baseline" else 0.5
+    return {"SR": k + 0.1 * cfg.seed, "SPL": k / 2 + 0.05 * cfg.seed, "DTS": 1.0 - k - 0.1 * cfg.seed,
+            "SR_L5": k, "SPL_L5": k / 2, "episodes": 8.0}
+
+
+def fake_evaluate(checkpoint, cfg, out_dir, record=None):
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "episodes.csv").write_text("episode,success\n0,1\n")
+    return EvalResult(fake_metrics(cfg), out_dir / "episodes.csv")
+
+
+FAKE = Backend(train=fake_train, evaluate=fake_evaluate)
+
+
+@pytest.fixture(scope="module")
+def empty_db(tmp_path_factory) -> Path:
+    """An initialised MLflow sqlite database (creating one costs ~10 s of migrations), copied per test."""
+    path = tmp_path_factory.mktemp("mlflow") / "empty.db"
+    Tracking(f"sqlite:///{path}").experiment_id("main")
+    return path
+
+
+@pytest.fixture
+def setup(tmp_path: Path, empty_db: Path):
+    spec_path = tmp_path / "spec.yaml"
+    spec_path.write_text(SPEC)
+    _, jobs = check(spec_path)
+    shutil.copy(empty_db, tmp_path / "mlflow.db")
+    return jobs, f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "runs"
+
+
+def all_runs(uri: str, family: str = "main") -> list:
+    t = Tracking(uri)
+    return t.client.search_runs([t.experiment_id(family)], max_results=1000)
+
+
+def test_runs_are_logged_and_a_rerun_skips_them(setup, capsys):
+    jobs, uri, runs_root = setup
+    out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert [o.status for o in out] == ["finished"] * 4
+    runs = all_runs(uri)
+    assert len(runs) == 4
+    by_name = {r.info.run_name: r for r in runs}
+    r = by_name["Table I | Beta | seed 1"]
+    assert r.info.status == "FINISHED"
+    assert r.data.params["train.total_steps"] == "40" and r.data.params["variant"] == "Beta"
+    assert r.data.tags["akgvp.digest"] == jobs[3].digest and r.data.tags["akgvp.profile"] == "tiny"
+    assert "RANDOM-INIT" in r.data.tags["akgvp.warning"]
+    assert r.data.tags["akgvp.weights_stamp"] == "clip-rn50-tiny@random-init"
+    assert r.data.tags["akgvp.git_commit"] != ""
+    assert r.data.metrics["SR"] == pytest.approx(0.6) and r.data.metrics["train_steps"] == 40
+    hist = Tracking(uri).client.get_metric_history(r.info.run_id, "train_reward")
+    assert [m.step for m in sorted(hist, key=lambda m: m.step)] == [10, 20, 30, 40]
+    arts = {a.path for a in Tracking(uri).client.list_artifacts(r.info.run_id)}
+    assert arts == {"checkpoint", "eval"}
+    calls = sorted(runs_root.glob("*/*/*/calls.log"))
+    before = [c.read_text() for c in calls]
+
+    out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert [o.action for o in out] == ["skip"] * 4
+    assert len(all_runs(uri)) == 4
+    assert [c.read_text() for c in calls] == before  # train was not called again
+
+
+def test_a_failed_run_is_resumed_in_the_same_mlflow_run(setup):
+    jobs, uri, runs_root = setup
+    d = jobs[1].run_dir(runs_root)
+    d.mkdir(parents=True)
+    (d / "fail-once").touch()
+    out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert [o.status for o in out] == ["finished", "failed", "finished", "finished"]
+    failed_id = out[1].run_id
+    assert Tracking(uri).client.get_run(failed_id).info.status == "FAILED"
+
+    out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert [o.action for o in out] == ["skip", "resume", "skip", "skip"]
+    assert out[1].run_id == failed_id and out[1].status == "finished"
+    runs = all_runs(uri)
+    assert len(runs) == 4 and {r.info.status for r in runs} == {"FINISHED"}
+    starts = [line.split()[2] for line in (d / "calls.log").read_text().splitlines()]
+    assert starts == ["0", "20"]  # continued from its checkpoint, not restarted
+
+
+KILL_SCRIPT = """
+import sys
+sys.path.insert(0, {here!r})
+from akgvp.spec import check
+from akgvp.harness.runner import run_jobs
+from test_harness import FAKE
+_, jobs = check({spec!r})
+run_jobs(jobs, runs_root={runs!r}, tracking_uri={uri!r}, parallel=2, backend=FAKE, show_progress=False)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat")
+    return not (stat.is_file() and stat.read_text().split(")")[-1].split()[0] == "Z")
+
+
+@pytest.mark.slow
+def test_kill_9_midway_then_rerun_no_duplicate_no_loss(setup, tmp_path: Path):
+    _, uri, runs_root = setup
+    (tmp_path / "spec.yaml").write_text(SPEC.replace("seeds: [0, 1]", "seeds: [0]"))
+    _, jobs = check(tmp_path / "spec.yaml")
+    script = KILL_SCRIPT.format(here=str(HERE), spec=str(tmp_path / "spec.yaml"), runs=str(runs_root), uri=uri)
+    env = {**os.environ, "FAKE_SLEEP": "0.4"}
+    proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env=env, start_new_session=True)
+    deadline = time.time() + 90
+    progress = lambda: list(runs_root.glob("*/*/*/progress.json"))  # noqa: E731
+    while time.time() < deadline and len(progress()) < 2:
+        time.sleep(0.2)
+    assert len(progress()) >= 2, "workers never started"
+    os.kill(proc.pid, signal.SIGKILL)  # the runner itself, as kill -9 of `dvc repro`'s child would
+    proc.wait(10)
+    workers = {int(line.split()[0]) for f in runs_root.glob("*/*/*/calls.log") for line in f.read_text().splitlines()}
+    time.sleep(1.0)
+    assert not any(_alive(p) for p in workers), "workers outlived the killed runner"
+    interrupted = {r.info.run_id for r in all_runs(uri) if r.info.status == "RUNNING"}
+    assert interrupted, "nothing was running when killed"
+
+    out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert all(o.status in ("finished", "skipped") for o in out)
+    runs = all_runs(uri)
+    assert len(runs) == len(jobs)  # none duplicated, none lost
+    assert {r.info.status for r in runs} == {"FINISHED"}
+    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(j.digest for j in jobs)
+    assert interrupted <= {o.run_id for o in out if o.action == "resume"}
+    for r in runs:  # resumed runs continue their curves: every chunk once at least, the last at 40
+        steps = {m.step for m in Tracking(uri).client.get_metric_history(r.info.run_id, "train_reward")}
+        assert steps == {10, 20, 30, 40}
+
+
+def test_experiment_per_family_and_run_names(setup):
+    jobs, uri, runs_root = setup
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    t = Tracking(uri)
+    assert t.client.get_experiment_by_name(experiment_name("main")) is not None
+    assert [r.info.run_name for r in all_runs(uri)] == ["Table I | Alpha | seed 0"]
+
+
+def _score_of(lr: float) -> float:
+    """The sweep double's val SR: best at lr = 1e-4, worse a decade away either side."""
+    import math
+
+    return max(0.0, 1.0 - abs(math.log10(lr) + 4.0) / 2.0)
+
+
+def _score(cfg) -> float:
+    return _score_of(cfg.train.lr)
+
+
+def sweep_train(cfg, run_dir, log=None, resume=True):
+    for steps in (10, 20, 30, 40):
+        if log:
+            log({"val_SR": _score(cfg) * steps / 40, "train_reward": 0.0}, steps)
+    ck = Path(run_dir) / "ck.json"
+    atomic_write_json(ck, {"steps": 40})
+    return TrainResult(ck, ck, 40, [])
+
+
+def sweep_evaluate(checkpoint, cfg, out_dir, record=None):
+    assert cfg.eval.episodes == "val"  # a sweep never looks at the test episodes
+    return EvalResult({"SR": _score(cfg), "SPL": 0.0, "DTS": 1.0}, None)
+
+
+SWEEP = """
+sweep:
+  objective: SR
+  intermediate: val_SR
+  params:
+    - {path: train.lr, kind: float, low: 1.0e-6, high: 1.0e-2, log: true}
+    - {path: graph.zones, kind: int, low: 4, high: 12}
+"""
+
+
+def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
+    import optuna
+
+    from akgvp.harness.sweep import sweep
+    from akgvp.spec import load_spec
+
+    _, uri, runs_root = setup
+    (tmp_path / "sweep.yaml").write_text(SPEC + SWEEP)
+    spec = load_spec(tmp_path / "sweep.yaml")
+    study = sweep(spec, tmp_path / "sweep.yaml", 6, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
+                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    assert len(study.trials) == 6
+    assert set(study.best_params) == {"train.lr", "graph.zones"}
+    assert study.best_value == pytest.approx(_score_of(study.best_params["train.lr"]))
+    runs = {r.data.tags["akgvp.optuna_trial"]: r for r in all_runs(uri, "main-sweep")}
+    assert len(runs) == 6
+    for t in study.trials:
+        r = runs[str(t.number)]
+        assert r.data.params["eval.episodes"] == "val"
+        assert float(r.data.params["train.lr"]) == pytest.approx(t.params["train.lr"])
+        if t.state == optuna.trial.TrialState.PRUNED:
+            assert r.info.status == "KILLED" and r.data.tags["akgvp.pruned"] == "true"
+        else:
+            assert t.state == optuna.trial.TrialState.COMPLETE and r.info.status == "FINISHED"
+            assert r.data.metrics["SR"] == pytest.approx(t.value)
+    # the same study continues from its storage: two more trials, six kept
+    again = sweep(spec, tmp_path / "sweep.yaml", 2, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
+                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    assert len(again.trials) == 8
+
+
+def test_cli_sweep_without_params_is_an_input_error(setup, tmp_path: Path, capsys):
+    from akgvp.cli import main
+
+    (tmp_path / "s.yaml").write_text(SPEC)
+    assert main(["sweep", str(tmp_path / "s.yaml"), "--trials", "1", "--tracking-uri", setup[1]]) == 2
+    assert "sweep.params: expected at least one searchable hyperparameter" in capsys.readouterr().err
+
+
+TINY_ROWS = {"experiments/main.yaml": "AKGVP (CI)", "experiments/zeroshot.yaml": "AKGVP (Base)",
+             "ablations/pretraining.yaml": "CLIP, frozen", "ablations/components.yaml": "f_img + f_obj"}
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tiny_world_root):
+    """Episodes, CLIP features and graphs (M = 4: tiny rooms are small) of the tiny world, by the CLIs."""
+    from akgvp.cli import main
+
+    root = str(tiny_world_root)
+    assert main(["episodes", "build", "--profile", "tiny", "--data-root", root]) == 0
+    assert main(["features", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50", "--weights", "random-init"]) == 0
+    assert main(["graph", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50",
+                 "--weights", "random-init", "--zones", "4", "--no-figures"]) == 0
+    return root
+
+
+@pytest.mark.slow
+def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Path):
+    """One row of each paper family, one seed, the real train/evaluate, two at a time; then tables."""
+    import torch
+
+    from akgvp.cli import main
+    from akgvp.spec import expand, with_overrides
+
+    torch.set_num_threads(1)
+    root = Path(__file__).resolve().parents[1]
+    shutil.copy(empty_db, tmp_path / "mlflow.db")
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    jobs = []
+    for rel, row in TINY_ROWS.items():
+        spec, _ = check(root / rel)
+        spec = with_overrides(spec, profile="tiny", seeds=[0], variants=[row], data_root=tiny_data)
+        jobs += expand(spec, root / rel)
+    out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
+    assert [o.status for o in out] == ["finished"] * 4, [o.error for o in out]
+    t = Tracking(uri)
+    for o in out:
+        run = t.client.get_run(o.run_id)
+        assert run.info.status == "FINISHED"
+        assert 0.0 <= run.data.metrics["SR"] <= 1.0 and run.data.metrics["DTS"] >= 0.0
+        assert run.data.metrics["train_steps"] >= o.job.cfg.train.total_steps
+        assert t.client.get_metric_history(o.run_id, "val_SR")
+        assert {a.path for a in t.client.list_artifacts(o.run_id)} >= {"checkpoint", "eval"}
+    assert out[1].job.cfg.train.zero_shot and out[1].job.cfg.eval.episodes == "zeroshot-test"
+    again = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
+    assert [o.action for o in again] == ["skip"] * 4
+
+    reports = tmp_path / "reports"
+    args = ["--profile", "tiny", "--seeds", "0", "--data-root", tiny_data, "--tracking-uri", uri, "--out", str(reports)]
+    assert main(["tables", *(str(root / r) for r in TINY_ROWS), *args]) == 0
+    md = (reports / "tableIV-components.md").read_text()
+    assert "1 finished of 5 expected" in md and "(n=1)" in md
+    assert len(list(reports.glob("*.png"))) == 8
+
+
+def test_dvc_hashes_become_valid_tag_keys(tmp_path: Path, monkeypatch):
+    from akgvp.harness.tracking import dvc_hashes, provenance_tags
+
+    (tmp_path / "dvc.lock").write_text(
+        "schema: '2.0'\nstages:\n  features-clip:\n    cmd: x\n    outs:\n"
+        "    - path: data/synthetic/demo/features/clip-rn50@random-init\n      md5: abc123.dir\n")
+    monkeypatch.chdir(tmp_path)
+    assert dvc_hashes() == {"data/synthetic/demo/features/clip-rn50@random-init": "abc123.dir"}
+    spec = tmp_path / "s.yaml"
+    spec.write_text(SPEC)
+    tags = provenance_tags(check(spec)[1][0])
+    assert tags["akgvp.dvc.data/synthetic/demo/features/clip-rn50_random-init"] == "abc123.dir"
+
+
+def test_a_run_busy_in_another_process_is_left_alone(setup):
+    from akgvp.harness.runner import RunBusy, WorkItem, _lock, execute
+
+    jobs, uri, runs_root = setup
+    _, run_id = Tracking(uri).claim(jobs[0])
+    held = _lock(jobs[0].run_dir(runs_root))  # as a live runner elsewhere would hold it
+    try:
+        with pytest.raises(RunBusy):
+            execute(WorkItem(jobs[0], run_id, jobs[0].run_dir(runs_root), uri, FAKE))
+        assert Tracking(uri).client.get_run(run_id).info.status == "RUNNING"  # not marked FAILED
+    finally:
+        held.close()
+    assert execute(WorkItem(jobs[0], run_id, jobs[0].run_dir(runs_root), uri, FAKE))["SR"] == pytest.approx(0.1)

@@ -1,0 +1,82 @@
+"""A real ``mlflow server`` on 127.0.0.1 (sqlite backend in tmp) receives a run of the harness."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from akgvp.harness.runner import run_jobs
+from akgvp.harness.tracking import Tracking
+from akgvp.spec import check
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_harness import FAKE, SPEC  # noqa: E402  (the train/evaluate test double)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server(tmp_path: Path):
+    port = free_port()
+    mlflow = Path(sys.executable).with_name("mlflow")
+    cmd = [str(mlflow), "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
+           "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}",
+           "--artifacts-destination", str(tmp_path / "artifacts")]
+    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    log = open(tmp_path / "server.log", "wb")  # noqa: SIM115
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path, start_new_session=True)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline:
+            assert proc.poll() is None, (tmp_path / "server.log").read_text()[-2000:]
+            try:
+                with urllib.request.urlopen(f"{url}/health", timeout=2) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                time.sleep(0.5)
+        else:
+            pytest.fail("mlflow server not ready in 90 s:\n" + (tmp_path / "server.log").read_text()[-2000:])
+        yield url, tmp_path
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)  # the server's PID leads its own process group
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+        log.close()
+
+
+@pytest.mark.slow
+def test_server_on_loopback_receives_a_run(server, tmp_path: Path):
+    url, _ = server
+    spec_path = tmp_path / "spec.yaml"
+    spec_path.write_text(SPEC.replace("seeds: [0, 1]", "seeds: [0]"))
+    _, jobs = check(spec_path)
+    out = run_jobs(jobs[:1], runs_root=tmp_path / "runs", tracking_uri=url, executor="inline",
+                   backend=FAKE, show_progress=False)
+    assert out[0].status == "finished"
+    t = Tracking(url)
+    runs = t.client.search_runs([t.experiment_id("main")])
+    assert [r.info.run_name for r in runs] == ["Table I | Alpha | seed 0"]
+    assert runs[0].info.status == "FINISHED" and runs[0].data.metrics["SR"] == pytest.approx(0.1)
+    assert {a.path for a in t.client.list_artifacts(runs[0].info.run_id)} == {"checkpoint", "eval"}
+    assert list((tmp_path / "artifacts").rglob("episodes.csv"))  # proxied into the server's store
+    again = run_jobs(jobs[:1], runs_root=tmp_path / "runs", tracking_uri=url, executor="inline",
+                     backend=FAKE, show_progress=False)
+    assert again[0].action == "skip"

@@ -1,0 +1,122 @@
+"""Tables from MLflow runs: mean ± sample std against hand-computed values, reference column,
+provenance header, the three formats and the plots."""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from akgvp.harness import tables as T
+from akgvp.harness.tracking import Tracking
+from akgvp.spec import check, expand, with_overrides
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+ROOT = Path(__file__).resolve().parents[1]
+
+# Hand-computed: SR 0.70/0.74/0.78 -> mean 74.00 %, sample std sqrt((16+0+16)/2) = 4.00 %
+# (population std would be 3.27); SPL 0.30/0.31/0.35 -> 32.00 %, sqrt((4+1+9)/2) = 2.65 %;
+# DTS 0.5/0.4/0.6 -> 0.50 m, std 0.10 m.
+CI = {0: {"SR": 0.70, "SPL": 0.30, "DTS": 0.5}, 1: {"SR": 0.74, "SPL": 0.31, "DTS": 0.4},
+      2: {"SR": 0.78, "SPL": 0.35, "DTS": 0.6}}
+
+
+def test_mean_std_is_sample_std():
+    m, s = T.mean_std([0.70, 0.74, 0.78])
+    assert m == pytest.approx(0.74) and s == pytest.approx(0.04)
+    assert math.isnan(T.mean_std([0.5])[1])
+    assert T.cell(0.74, 0.04, "SR", 3) == "74.00 ± 4.00"
+    assert T.cell(0.5, 0.1, "DTS", 3) == "0.50 ± 0.10"
+    assert T.cell(0.5, math.nan, "SR", 1) == "50.00 (n=1)"
+    assert T.cell(math.nan, math.nan, "SR", 0) == "—"
+
+
+def test_paper_numbers_are_the_papers():
+    p = T.paper_tables()
+    assert "akgvp-icra2024.tex" in p["source"]
+    assert p["tables"]["I"]["AKGVP (CI)"]["SR"] == [76.78, 0.51]
+    assert p["tables"]["II"]["EmbCLIP"]["SPL"] == [15.76, 0.21]
+    assert p["tables"]["III"]["CLIP, trained"]["SPL"] == [40.97, None]
+    assert p["tables"]["IV"]["img"]["DTS"] == [1.37, None]
+    assert len(p["tables"]["I"]) == 12
+
+
+def _log(tracking: Tracking, job, metrics: dict[str, float] | None, status: str = "FINISHED") -> None:
+    _, run_id = tracking.claim(job)
+    tr = tracking.tracker(run_id)
+    tr.start(job)
+    if metrics:
+        tr.log_metrics({**metrics, "train_steps": job.cfg.train.total_steps}, job.cfg.train.total_steps)
+        for step in (100, 200, 300):
+            tr.log_metrics({"val_SR": metrics["SR"] * step / 300, "train_reward": step / 100}, step)
+    tr.finish(status)
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory):
+    uri = f"sqlite:///{tmp_path_factory.mktemp('tables') / 'mlflow.db'}"
+    spec, _ = check(ROOT / "experiments/main.yaml")
+    spec = with_overrides(spec, profile="tiny")
+    jobs = expand(spec, ROOT / "experiments/main.yaml")
+    tracking = Tracking(uri)
+    by = {(j.variant, j.seed): j for j in jobs}
+    for seed, m in CI.items():
+        _log(tracking, by[("AKGVP (CI)", seed)], m)
+    _log(tracking, by[("Random", 0)], {"SR": 0.05, "SPL": 0.02, "DTS": 1.4})
+    _log(tracking, by[("HOZ", 0)], {"SR": 0.99, "SPL": 0.99, "DTS": 0.0}, status="KILLED")  # unfinished
+    demo = expand(with_overrides(spec, profile="demo"), ROOT / "experiments/main.yaml")
+    _log(tracking, next(j for j in demo if j.variant == "AKGVP (CI)"), {"SR": 0.0, "SPL": 0.0, "DTS": 9.0})
+    return spec, jobs, uri
+
+
+def test_table_cells_from_runs(logged):
+    spec, jobs, uri = logged
+    t = T.build(spec, jobs, uri)
+    rows = t.frame.set_index("Navigator")
+    ci = rows.loc["AKGVP (CI)"]
+    assert (ci["SR ours"], ci["SPL ours"], ci["DTS ours"]) == ("74.00 ± 4.00", "32.00 ± 2.65", "0.50 ± 0.10")
+    assert ci["Seeds"] == "3" and ci["Steps"] == "300"
+    assert (ci["SR paper"], ci["DTS paper"]) == ("76.78 ± 0.51", "0.35 ± 0.01")
+    assert rows.loc["Random", "SR ours"] == "5.00 (n=1)"
+    assert rows.loc["HOZ", "SR ours"] == "—" and rows.loc["HOZ", "Seeds"] == "0"  # KILLED run left out
+    assert rows.loc["EmbCLIP", "SR paper"] == ""  # no published number
+    assert rows.loc["VTNet (paper only)", "SR paper"] == "70.10 ± 1.00"
+    assert rows.loc["VTNet (paper only)", "SR ours"] == ""
+    assert t.provenance["runs"] == "4 finished of 24 expected"  # the demo-profile run is not ours
+    assert "RANDOM-INIT" in t.provenance["weights"] and t.provenance["profile"] == "tiny"
+
+
+def test_write_all_formats_and_plots(logged, tmp_path: Path):
+    spec, jobs, uri = logged
+    files = T.write(spec, jobs, uri, tmp_path / "reports")
+    names = sorted(f.name for f in files)
+    assert names == ["tableI-main-bars.png", "tableI-main-curves.png", "tableI-main.csv", "tableI-main.md", "tableI-main.tex"]
+    md = (tmp_path / "reports/tableI-main.md").read_text()
+    assert md.startswith("# Table I: General navigation performance comparison")
+    for key in ("world**: synthetic", "profile**: tiny", "weights**: clip-rn50-tiny@random-init", "seeds**: 0, 1, 2", "commit**", "sample standard deviation"):
+        assert key in md
+    assert "| AKGVP (CI) |" in md and "74.00 ± 4.00" in md
+    csv = (tmp_path / "reports/tableI-main.csv").read_text()
+    df = pd.read_csv(io.StringIO(csv), comment="#")
+    assert df.set_index("Navigator").loc["AKGVP (CI)", "SPL ours"] == "32.00 ± 2.65"
+    tex = (tmp_path / "reports/tableI-main.tex").read_text()
+    assert r"74.00 $\pm$ 4.00" in tex and r"\begin{tabular}" in tex and "% world: synthetic" in tex
+    for png in ("tableI-main-bars.png", "tableI-main-curves.png"):
+        data = (tmp_path / "reports" / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    assert T.curve_keys(["SR", "train_reward", "val_SR", "loss"]) == ["val_SR", "train_reward"]
+
+
+def test_cli_tables(logged, tmp_path: Path, capsys):
+    from akgvp.cli import main
+
+    _, _, uri = logged
+    out = tmp_path / "rep"
+    assert main(["tables", str(ROOT / "experiments/main.yaml"), "--profile", "tiny", "--tracking-uri", uri, "--out", str(out)]) == 0
+    assert (out / "tableI-main.md").is_file()
+    shutil.copytree(out, "/tmp/akgvp-tables-preview", dirs_exist_ok=True) if os.environ.get("AKGVP_PREVIEW") else None
