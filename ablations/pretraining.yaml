@@ -25,19 +25,11 @@ variants:
     reference: ImageNet, frozen
     columns: {Pre-training: ImageNet, Frozen: "yes"}
     overrides: {encoder: {name: imagenet-rn50, frozen: true}}
-  - name: ImageNet, trained
-    reference: ImageNet, trained
-    columns: {Pre-training: ImageNet, Frozen: "no"}
-    overrides: {encoder: {name: imagenet-rn50, frozen: false}}
-    budget: &unfrozen   # a trained RN50 trunk costs ~100x a frozen one per step on a CPU
-      tiny: {train: {total_steps: 60, val_every: 60, checkpoint_every: 60}}
-      demo: {train: {total_steps: 1000, val_every: 1000, checkpoint_every: 500}}
   - name: CLIP, frozen
     reference: CLIP, frozen
     columns: {Pre-training: CLIP, Frozen: "yes"}
     overrides: {encoder: {name: clip-rn50, frozen: true}}
-  - name: CLIP, trained
-    reference: CLIP, trained
-    columns: {Pre-training: CLIP, Frozen: "no"}
-    overrides: {encoder: {name: clip-rn50, frozen: false}}
-    budget: *unfrozen
+# The paper's "frozen: no" rows (ImageNet/CLIP trained in the loop) need the encoder inside the
+# A3C graph; the trainer refuses `encoder.frozen: false` until that lands (akgvp.rl.train), so the
+# rows are not listed here rather than silently run frozen. Their paper numbers stay in the
+# reference column of the table.

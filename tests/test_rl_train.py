@@ -147,3 +147,14 @@ def test_reward_rises_on_a_toy_scene():
         reward.append(s["reward"] / s["episodes"])
     assert np.mean(sr[-3:]) > 3 * np.mean(sr[:2]) + 0.1, sr
     assert np.mean(reward[-3:]) > np.mean(reward[:2]) + 0.5, reward
+
+
+def test_unfrozen_encoder_is_refused_not_silently_frozen(tmp_path):
+    from akgvp.errors import InputError
+    from akgvp.rl.config import RunConfig
+    from akgvp.rl.train import train
+
+    cfg = RunConfig.model_validate({"profile": "tiny", "encoder": {"frozen": False, "weights": "random-init"}})
+    with pytest.raises(InputError, match="encoder.frozen"):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "config.json").exists()

@@ -68,8 +68,9 @@ def test_table_rows_have_the_papers_switches():
     assert first == {"use_img": False, "use_obj": True, "use_gra": False, "use_act": False}
     _, jobs = S.check(ROOT / "ablations/pretraining.yaml")
     enc = {j.variant: j.cfg.encoder for j in jobs}
-    assert enc["ImageNet, trained"].name == "imagenet-rn50" and not enc["ImageNet, trained"].frozen
+    assert enc["ImageNet, frozen"].name == "imagenet-rn50" and enc["ImageNet, frozen"].frozen
     assert enc["CLIP, frozen"].name == "clip-rn50" and enc["CLIP, frozen"].frozen
+    assert not any(not e.frozen for e in enc.values())  # the trainer refuses unfrozen encoders
     _, jobs = S.check(ROOT / "experiments/zeroshot.yaml")
     assert all(j.cfg.train.zero_shot and j.cfg.eval.episodes == "zeroshot-test" for j in jobs)
 

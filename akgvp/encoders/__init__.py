@@ -1,41 +1,18 @@
 """Aligned encoders (paper III-A) and the feature store they fill.
 
-``create_encoder(name, weights, scale)`` builds one by its spec name; ``store.FeatureStore``
-reads the per-scene features that ``akgvp features build`` writes.
+``create_encoder(name, weights, scale)`` builds one by its spec name (:mod:`.registry`);
+``store.FeatureStore`` reads the per-scene features that ``akgvp features build`` writes.
+Attributes load lazily, so importing ``akgvp.encoders.cli`` (for ``akgvp --help``) pulls in no torch.
 """
 
 from __future__ import annotations
 
-from ..errors import InputError
-from .base import RANDOM_INIT, SCALES, Encoder, format_tag, resolve_weights
-from .clip import ClipRN50Encoder
-from .imagenet import ImageNetRN50Encoder
-
-ENCODERS: dict[str, type[Encoder]] = {c.name: c for c in (ClipRN50Encoder, ImageNetRN50Encoder)}
+import importlib
 
 __all__ = ["ENCODERS", "RANDOM_INIT", "Encoder", "create_encoder", "encoder_names", "encoder_tag"]
 
 
-def encoder_names() -> list[str]:
-    return sorted(ENCODERS)
-
-
-def create_encoder(name: str, weights: str, scale: str = "full") -> Encoder:
-    """The encoder ``name`` with ``weights`` (a tag, a local file, or ``"random-init"``).
-
-    ``scale`` is "full" (RN50, the paper) or "tiny" (a narrow net of the same classes, tests).
-    """
-    if name not in ENCODERS:
-        raise InputError(None, "encoder", f"one of {encoder_names()}", name)
-    if scale not in SCALES:
-        raise InputError(None, "encoder scale", f"one of {list(SCALES)}", scale)
-    return ENCODERS[name](weights, scale)
-
-
-def encoder_tag(name: str, weights: str, scale: str) -> str:
-    """The folder tag that ``create_encoder(name, weights, scale).tag`` would have, without
-    building the model (weights are resolved: a file becomes ``file-<sha12>``)."""
-    if name not in ENCODERS:
-        raise InputError(None, "encoder", f"one of {encoder_names()}", name)
-    stamp = resolve_weights(weights, ENCODERS[name].tags, "see `akgvp features build --help`")[1]
-    return format_tag(name, scale, stamp)
+def __getattr__(name: str):
+    if name in __all__:
+        return getattr(importlib.import_module(".registry", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -13,10 +14,10 @@ from ..constants import CATEGORIES, ROOM_TYPES, ZERO_SHOT_HELD_OUT
 from ..errors import InputError
 from ..paths import world_paths
 from ..profiles import get_profile
-from ..scenes.world import World
-from .artifact import save_graphs
-from .build import BuildResult, build_graphs, dominant_categories, text_dominant
-from .observe import masked_detector
+
+if TYPE_CHECKING:  # heavy modules (scikit-learn, torch) load only when a command runs
+    from ..scenes.world import World
+    from .build import BuildResult
 
 
 def register(sub) -> None:
@@ -75,6 +76,8 @@ def _object_features(store_dir: Path, encoder: str, weights: str, scale: str) ->
 
 def _summary(kind: str, result: BuildResult, object_features: np.ndarray | None) -> None:
     """Print which categories dominate each zone of each room type."""
+    from .build import dominant_categories, text_dominant
+
     for rt, kg in result.graphs.items():
         print(f"[{kind}] {rt}: {len(kg.manifest['scenes'])} rooms, M={kg.n_zones}")
         freq = np.asarray(kg.manifest["zone_category_frequency"])
@@ -86,6 +89,7 @@ def _summary(kind: str, result: BuildResult, object_features: np.ndarray | None)
 
 
 def _draw(kind: str, result: BuildResult, world: World, object_features, fig_dir: Path) -> list[Path]:
+    from .build import dominant_categories
     from .draw import draw_graph, draw_zones
 
     out = []
@@ -104,6 +108,11 @@ def _draw(kind: str, result: BuildResult, world: World, object_features, fig_dir
 
 def run_build(args) -> int:
     from rich.progress import Progress
+
+    from ..scenes.world import World
+    from .artifact import save_graphs
+    from .build import build_graphs
+    from .observe import masked_detector
 
     profile = get_profile(args.profile)
     paths = world_paths(args.world, profile.name, args.data_root)

@@ -6,19 +6,21 @@ from __future__ import annotations
 import argparse
 import tempfile
 from pathlib import Path
-
-from rich.progress import Progress
+from typing import TYPE_CHECKING
 
 from ..errors import InputError
-from .compare import EpisodeGroup, write_comparison
-from .figure3 import write_figure3
-from .runs import Run, episode_contexts, resolve_run, run_traces, run_zones
+
+if TYPE_CHECKING:  # rerun, matplotlib and torch load only when a command runs
+    from .compare import EpisodeGroup
+    from .runs import Run
 
 SPLITS = ("test", "val", "zeroshot-test")
 
 
 def _unique_labels(runs: list[Run]) -> list[Run]:
     """Make labels distinct (``hoz``, ``hoz-2``) so every run gets its own entity root / column."""
+    from .runs import Run
+
     seen: dict[str, int] = {}
     out = []
     for r in runs:
@@ -30,6 +32,8 @@ def _unique_labels(runs: list[Run]) -> list[Run]:
 def _resolve(paths: list[str], labels: list[str] | None, config: str | None) -> list[Run]:
     if labels and len(labels) != len(paths):
         raise InputError(None, "--labels", f"{len(paths)} labels, one per run", len(labels))
+    from .runs import resolve_run
+
     runs = [resolve_run(p, config if i == 0 else None, labels[i] if labels else None) for i, p in enumerate(paths)]
     return _unique_labels(runs)
 
@@ -42,6 +46,11 @@ def _check_episodes(episodes: list[int]) -> list[int]:
 
 def collect_groups(runs: list[Run], episodes: list[int], split: str | None) -> list[EpisodeGroup]:
     """Evaluate every run (progress bar) and group the chosen episodes' traces per episode."""
+    from rich.progress import Progress
+
+    from .compare import EpisodeGroup
+    from .runs import episode_contexts, run_traces, run_zones
+
     per_run = {}
     with Progress(transient=True) as bar, tempfile.TemporaryDirectory(prefix="akgvp-viz-") as tmp:
         task = bar.add_task("evaluating runs", total=len(runs))
@@ -58,6 +67,10 @@ def collect_groups(runs: list[Run], episodes: list[int], split: str | None) -> l
 
 def _record(out: Path, groups: list[EpisodeGroup], quality: int):
     """Write the side-by-side recording with a progress bar over the traces."""
+    from rich.progress import Progress
+
+    from .compare import write_comparison
+
     with Progress(transient=True) as bar:
         task = bar.add_task(f"recording {out.name}", total=sum(len(g.traces) for g in groups))
         return write_comparison(out, groups, jpeg_quality=quality, progress=lambda _item: bar.advance(task))
@@ -100,6 +113,8 @@ def cmd_figure3(args: argparse.Namespace) -> int:
     episodes, _ = _check_episodes(args.episodes), _check_quality(args.jpeg_quality)
     runs = _resolve(args.runs, args.labels, args.config)
     groups = collect_groups(runs, episodes, args.split)
+    from .figure3 import write_figure3
+
     path = write_figure3(args.out, groups, [r.label for r in runs], dpi=args.dpi)
     if args.rrd:
         _record(Path(args.rrd), groups, args.jpeg_quality)
