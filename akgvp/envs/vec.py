@@ -64,6 +64,47 @@ def rewards(cfg: RewardConfig, world: World, prev: np.ndarray, nxt: np.ndarray, 
     return r
 
 
+class _EpisodeTable:
+    """Episodes as flat arrays (scene index, GLOBAL start state, target, L* moves)."""
+
+    def __init__(self, world: World, episodes: list[Episode]):
+        index = {n: i for i, n in enumerate(world.names)}
+        self.scene = np.array([index[e.scene] for e in episodes], dtype=np.int64)
+        self.state = world.offsets[self.scene] + np.array([e.start for e in episodes], dtype=np.int64)
+        self.target = np.array([CATEGORY_INDEX[e.target] for e in episodes], dtype=np.int64)
+        self.shortest = np.array([e.shortest for e in episodes], dtype=np.int64)
+
+
+class _TrainSampler:
+    """Uniform scene, then uniform target among its allowed ones, then uniform start — drawn for
+    many slots at once from flat tables (no Python loop per reset)."""
+
+    def __init__(self, world: World, categories: tuple[str, ...]):
+        pair_scene, pair_target, starts, shortest = [], [], [], []
+        for si, scene in enumerate(world.scenes):
+            for c in allowed_targets(scene, categories):
+                st = start_candidates(scene, c)
+                pair_scene.append(si)
+                pair_target.append(c)
+                starts.append(st + world.offsets[si])
+                shortest.append(np.asarray(scene.distances[st, c], dtype=np.int64))
+        if not pair_scene:
+            raise ValueError("no scene of this world has a reachable target")
+        self.pair_scene, self.pair_target = np.array(pair_scene), np.array(pair_target)
+        self.n_starts = np.array([len(x) for x in starts])
+        self.start_off = np.concatenate([[0], np.cumsum(self.n_starts)[:-1]])
+        self.starts, self.shortest = np.concatenate(starts), np.concatenate(shortest)
+        self.scenes, first, self.n_pairs = np.unique(self.pair_scene, return_index=True, return_counts=True)
+        self.first_pair = first
+
+    def draw(self, g: np.random.Generator, k: int) -> tuple[np.ndarray, ...]:
+        """``(scene, global start, target, L* moves)`` for ``k`` new episodes."""
+        i = g.integers(len(self.scenes), size=k)
+        pair = self.first_pair[i] + (g.random(k) * self.n_pairs[i]).astype(np.int64)
+        j = self.start_off[pair] + (g.random(k) * self.n_starts[pair]).astype(np.int64)
+        return self.pair_scene[pair], self.starts[j], self.pair_target[pair], self.shortest[j]
+
+
 class VecObjectNav:
     """B ObjectNav episodes over one world. See the module docstring for how episodes start."""
 
@@ -75,16 +116,11 @@ class VecObjectNav:
         self.rng = rng(seed, "vec-env")
         limits = max_steps if isinstance(max_steps, dict) else dict.fromkeys(ROOM_TYPES, max_steps)
         self.limit_of_scene = np.array([limits.get(s.room_type, max(limits.values())) for s in world.scenes])
-        self.queue = list(episodes) if episodes is not None else None
+        self.table = _EpisodeTable(world, episodes) if episodes is not None else None
         self.next_episode = 0
-        self._scene_index = {n: i for i, n in enumerate(world.names)}
-        if self.queue is None:
+        if self.table is None:
             cats = CATEGORIES if train_targets == "all" else tuple(c for c in CATEGORIES if c not in ZERO_SHOT_HELD_OUT)
-            self._targets = [allowed_targets(s, cats) for s in world.scenes]
-            self._trainable = [i for i, t in enumerate(self._targets) if t]
-            if not self._trainable:
-                raise ValueError("no scene of this world has a reachable target")
-            self._starts: dict[tuple[int, int], np.ndarray] = {}
+            self.sampler = _TrainSampler(world, cats)
         z = np.zeros(n_envs, dtype=np.int64)
         self.obs = EnvObs(z.copy(), z.copy(), z.copy(), z.copy(), z - 1, np.ones(n_envs, bool), np.ones(n_envs, bool), z.copy())
         self.shortest = z.copy()
@@ -98,37 +134,27 @@ class VecObjectNav:
 
     def reset(self) -> EnvObs:
         """Start an episode in every slot and return the first observations."""
-        for i in range(self.n):
-            self._start(i)
+        self._start(np.arange(self.n))
         return self.obs.copy()
 
-    def _start(self, i: int) -> None:
+    def _start(self, slots: np.ndarray) -> None:
+        """Start new episodes in ``slots`` (the next listed ones, or freshly sampled)."""
         o = self.obs
-        if self.queue is None:
-            ep = self._sample()
-        elif self.next_episode < len(self.queue):
-            ep = self.queue[self.next_episode]
-            self.episode_id[i] = self.next_episode
-            self.next_episode += 1
+        if self.table is None:
+            scene, state, target, shortest = self.sampler.draw(self.rng, len(slots))
         else:
-            o.active[i], o.episode_start[i] = False, False
-            return
-        si = self._scene_index[ep.scene]
-        o.scene[i], o.state[i] = si, self.world.offsets[si] + ep.start
-        o.target[i], o.room_type[i] = CATEGORY_INDEX[ep.target], self.world.room_type_index[si]
-        o.prev_action[i], o.episode_start[i], o.active[i], o.t[i] = -1, True, True, 0
-        self.shortest[i], self.limit[i] = ep.shortest, self.limit_of_scene[si]
-
-    def _sample(self) -> Episode:
-        si = self._trainable[self.rng.integers(len(self._trainable))]
-        targets = self._targets[si]
-        c = targets[self.rng.integers(len(targets))]
-        key = (si, c)
-        if key not in self._starts:
-            self._starts[key] = start_candidates(self.world.scenes[si], c)
-        starts = self._starts[key]
-        s = int(starts[self.rng.integers(len(starts))])
-        return Episode(self.world.names[si], CATEGORIES[c], s, int(self.world.scenes[si].distances[s, c]))
+            ids = np.arange(self.next_episode, min(self.next_episode + len(slots), len(self.table.scene)))
+            self.next_episode += len(ids)
+            idle = slots[len(ids):]
+            o.active[idle], o.episode_start[idle] = False, False
+            slots = slots[: len(ids)]
+            self.episode_id[slots] = ids
+            t = self.table
+            scene, state, target, shortest = t.scene[ids], t.state[ids], t.target[ids], t.shortest[ids]
+        o.scene[slots], o.state[slots], o.target[slots] = scene, state, target
+        o.room_type[slots] = self.world.room_type_index[scene]
+        o.prev_action[slots], o.episode_start[slots], o.active[slots], o.t[slots] = -1, True, True, 0
+        self.shortest[slots], self.limit[slots] = shortest, self.limit_of_scene[scene]
 
     def step(self, actions: np.ndarray):
         """Apply one action per slot. Returns ``(obs, reward, done, info)``; see the module doc.
@@ -150,6 +176,6 @@ class VecObjectNav:
         o.state, o.t = nxt, t
         o.prev_action = np.where(act, a, o.prev_action)
         o.episode_start[:] = False
-        for i in np.flatnonzero(done):
-            self._start(int(i))
+        if done.any():
+            self._start(np.flatnonzero(done))
         return o.copy(), reward, done, info
