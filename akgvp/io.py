@@ -40,6 +40,23 @@ def atomic_write_json(path: str | Path, obj: object) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
 
 
+def read_json_object(path: str | Path, what: str) -> dict:
+    """Read a JSON object from ``path``; a missing file, bad JSON or a non-object is an
+    :class:`~akgvp.errors.InputError` naming the file (``what`` says what the file should be)."""
+    from .errors import InputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, path.name, what, "missing")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"line {e.lineno}", "valid JSON", e.msg) from None
+    if not isinstance(data, dict):
+        raise InputError(path, "(top level)", "a JSON object", type(data).__name__)
+    return data
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | Path) -> Iterator[Path]:
     """Yield a temporary sibling folder; on success it replaces ``path`` in one rename.

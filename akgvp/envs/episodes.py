@@ -8,7 +8,6 @@ zero-shot list: among the 6 held-out categories present).
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import numpy as np
 
 from ..constants import CATEGORIES, CATEGORY_INDEX, ROOM_TYPES
 from ..errors import InputError
-from ..io import atomic_write_json
+from ..io import atomic_write_json, read_json_object
 from ..scenes.contract import Scene
 from ..scenes.grid import split_state
 from ..seeding import rng
@@ -78,13 +77,8 @@ def write_episodes(path: str | Path, episodes: list[Episode], header: dict) -> N
 def load_episodes(path: str | Path, scenes: dict[str, Scene] | None = None) -> list[Episode]:
     """Read an episode list; with ``scenes``, check each episode against its scene."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "episodes", "an episode list (run `akgvp episodes build`)", "missing")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(path, f"line {e.lineno}", "valid JSON", e.msg) from None
-    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+    data = read_json_object(path, "an episode list (run `akgvp episodes build`)")
+    if not isinstance(data.get("episodes"), list):
         raise InputError(path, "episodes", "a list of episodes under key 'episodes'")
     out = []
     for i, e in enumerate(data["episodes"]):

@@ -8,7 +8,6 @@ Layout: ``<dir>/<kind>/manifest.json`` and ``<dir>/<kind>/<room_type>.npz`` (arr
 from __future__ import annotations
 
 import io
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import numpy as np
 
 from ..constants import ROOM_TYPES
 from ..errors import InputError
-from ..io import atomic_dir, atomic_write_bytes, atomic_write_json
+from ..io import atomic_dir, atomic_write_bytes, atomic_write_json, read_json_object
 
 FORMAT = "akgvp-graph"
 VERSION = 1
@@ -71,14 +70,9 @@ def save_graphs(directory: str | Path, graphs: dict[str, KnowledgeGraph], kind: 
 def read_manifest(directory: str | Path, kind: str = "continuous") -> dict:
     """The manifest of ``<directory>/<kind>`` (validated header)."""
     file = Path(directory) / kind / "manifest.json"
-    if not file.is_file():
-        raise InputError(file, "manifest.json", "a graph artifact (run `akgvp graph build`)", "missing")
-    try:
-        manifest = json.loads(file.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(file, f"line {e.lineno}", "valid JSON", e.msg) from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise InputError(file, "format", repr(FORMAT), manifest.get("format") if isinstance(manifest, dict) else manifest)
+    manifest = read_json_object(file, "a graph artifact (run `akgvp graph build`)")
+    if manifest.get("format") != FORMAT:
+        raise InputError(file, "format", repr(FORMAT), manifest.get("format"))
     if manifest.get("version") != VERSION:
         raise InputError(file, "version", str(VERSION), manifest.get("version"))
     if not isinstance(manifest.get("room_types"), dict):

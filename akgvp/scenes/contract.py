@@ -24,7 +24,7 @@ from ..constants import (
     VIEWS_PER_POSITION,
 )
 from ..errors import InputError
-from ..io import atomic_dir, atomic_write_json
+from ..io import atomic_dir, atomic_write_json, read_json_object
 from .grid import split_state, state_key
 
 FORMAT = "akgvp-scene"
@@ -187,16 +187,7 @@ def scene_digest(path: str | Path) -> str:
 
 
 def _read_meta(path: Path) -> dict:
-    file = path / META_FILE
-    if not file.is_file():
-        raise InputError(file, "scene.json", "a scene header file (is this a scene folder?)", "missing")
-    try:
-        meta = json.loads(file.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(file, f"line {e.lineno}", "valid JSON", e.msg) from None
-    if not isinstance(meta, dict):
-        raise InputError(file, "(top level)", "a JSON object", type(meta).__name__)
-    return meta
+    return read_json_object(path / META_FILE, "a scene header file (is this a scene folder?)")
 
 
 def _require(meta: dict, key: str, kind: type | tuple, file: Path):
