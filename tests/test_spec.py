@@ -15,7 +15,7 @@ from akgvp.errors import InputError
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_SPECS = {
     "experiments/main.yaml": ("I", 8), "experiments/zeroshot.yaml": ("II", 6),
-    "ablations/pretraining.yaml": ("III", 4), "ablations/components.yaml": ("IV", 5),
+    "ablations/pretraining.yaml": ("III", 2), "ablations/components.yaml": ("IV", 5),
 }
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
