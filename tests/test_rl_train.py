@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,9 +119,14 @@ def test_cli_train_and_evaluate(data_root, tmp_path, capsys):
     cfg_file.write_text(json.dumps(_cfg(data_root, total_steps=32).model_dump(mode="json")))
     assert main(["train", str(cfg_file), "--run-dir", str(tmp_path / "r"), "--quiet"]) == 0
     assert main(["train", str(cfg_file), "--run-dir", str(tmp_path / "r")]) == 2  # refuses to overwrite
-    assert main(["evaluate", "--run-dir", str(tmp_path / "r"), "--checkpoint", "last", "--episodes", "val"]) == 0
+    assert main(["evaluate", "--run-dir", str(tmp_path / "r"), "--checkpoint", "last", "--episodes", "val",
+                 "--record", "0,1"]) == 0
     out = capsys.readouterr().out
     assert '"SR"' in out and (tmp_path / "r/eval/val-last/episodes.csv").is_file()
+    rrd = tmp_path / "r/eval/val-last/episodes.rrd"
+    assert "Rerun recording" in out and rrd.stat().st_size > 0
+    rerun = Path(sys.executable).parent / "rerun"
+    assert subprocess.run([str(rerun), "rrd", "verify", str(rrd)], capture_output=True).returncode == 0
 
 
 def test_cli_config_errors_name_file_and_field(tmp_path, capsys):

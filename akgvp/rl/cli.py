@@ -81,6 +81,11 @@ def _evaluate(args) -> int:
     result = evaluate(_checkpoint(run_dir, args.checkpoint), cfg, out, record=record)
     print(json.dumps({k: round(v, 4) for k, v in result.metrics.items()}))
     print(f"per-episode CSV: {result.csv}")
+    if record:  # the command layer may reach the viz package; akgvp.rl itself never does
+        from ..viz.runs import record_traces
+
+        stats = record_traces(cfg, result.traces, out / "episodes.rrd")
+        print(f"Rerun recording: {out / 'episodes.rrd'} ({stats.bytes} bytes, {stats.steps} steps)")
     return 0
 
 
@@ -97,6 +102,6 @@ def register(subparsers) -> None:
     e.add_argument("--episodes", choices=("test", "val", "zeroshot-test"), default=None, help="episode list (default: the run's eval.episodes)")
     e.add_argument("--greedy", action="store_true", help="argmax actions instead of sampling")
     e.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
-    e.add_argument("--record", default=None, help="comma-separated episode indices to keep traces of")
+    e.add_argument("--record", default=None, help="comma-separated episode indices to record to <out>/episodes.rrd (Rerun)")
     e.add_argument("--out", default=None, help="output folder (default RUN/eval/<episodes>-<checkpoint>)")
     e.set_defaults(func=_evaluate)
