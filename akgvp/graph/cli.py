@@ -88,7 +88,12 @@ def _summary(kind: str, result: BuildResult, object_features: np.ndarray | None)
             print(f"  zone {m}: {seen}{tail}")
 
 
-def _draw(kind: str, result: BuildResult, world: World, object_features, fig_dir: Path) -> list[Path]:
+def _stamp(tag: str) -> str:
+    """Provenance for picture titles; random-init encoders are stamped loudly."""
+    return f"{tag} (RANDOM-INIT ENCODER)" if tag.endswith("@random-init") else tag
+
+
+def _draw(kind: str, result: BuildResult, world: World, object_features, fig_dir: Path, tag: str) -> list[Path]:
     from .build import dominant_categories
     from .draw import draw_graph, draw_zones
 
@@ -99,10 +104,10 @@ def _draw(kind: str, result: BuildResult, world: World, object_features, fig_dir
         scenes = [by_name[r.scene] for r in rooms]
         if kind == "continuous":
             out.append(draw_zones(scenes, rooms, result.perms[rt][:3], fig_dir / f"zones-{rt}.png",
-                                  f"{rt}: zones (colour = aligned zone)"))
+                                  f"{rt}: zones (colour = aligned zone) — {_stamp(tag)}"))
         top = dominant_categories(np.asarray(kg.manifest["zone_category_frequency"]), k=2)
         labels = [", ".join(c for c, _ in t) or "-" for t in top]
-        out.append(draw_graph(kg, labels, fig_dir / f"graph-{kind}-{rt}.png", f"{rt} ({kind}, M={kg.n_zones})"))
+        out.append(draw_graph(kg, labels, fig_dir / f"graph-{kind}-{rt}.png", f"{rt} ({kind}, M={kg.n_zones}) — {_stamp(tag)}"))
     return out
 
 
@@ -138,7 +143,7 @@ def run_build(args) -> int:
                 bar.console.print(f"wrote {out / kind}")
                 _summary(kind, result, obj if kind == "continuous" else None)
                 if not args.no_figures:
-                    for f in _draw(kind, result, world, obj, fig_dir):
+                    for f in _draw(kind, result, world, obj, fig_dir, tag):
                         bar.console.print(f"wrote {f}")
     missing = [rt for rt in ROOM_TYPES if rt not in result.graphs]
     if missing:
