@@ -109,13 +109,26 @@ def cmd_viz(args: argparse.Namespace) -> int:
     return 0
 
 
+def _provenance(runs: list[Run]) -> str:
+    """Header line: world/profile, encoder tags (random-init stamped loudly), budgets, seeds, commit."""
+    from ..harness.tracking import git_commit
+    from ..rl.context import encoder_tag
+
+    cfg = runs[0].cfg
+    tags = sorted({encoder_tag(r.cfg) for r in runs})
+    loud = " — RANDOM-INIT ENCODER WEIGHTS" if any(t.endswith("@random-init") for t in tags) else ""
+    budget = ", ".join(f"{r.label} {r.cfg.train.total_steps:,} steps seed {r.cfg.seed}" for r in runs)
+    return (f"world {cfg.world} / {cfg.profile} · encoder {', '.join(tags)}{loud}\n"
+            f"training: {budget} · commit {git_commit()[:12]}")
+
+
 def cmd_figure3(args: argparse.Namespace) -> int:
     episodes, _ = _check_episodes(args.episodes), _check_quality(args.jpeg_quality)
     runs = _resolve(args.runs, args.labels, args.config)
     groups = collect_groups(runs, episodes, args.split)
     from .figure3 import write_figure3
 
-    path = write_figure3(args.out, groups, [r.label for r in runs], dpi=args.dpi)
+    path = write_figure3(args.out, groups, [r.label for r in runs], dpi=args.dpi, provenance=_provenance(runs))
     if args.rrd:
         _record(Path(args.rrd), groups, args.jpeg_quality)
     print(f"wrote {path}" + (f" and {args.rrd}" if args.rrd else ""))

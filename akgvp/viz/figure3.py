@@ -115,8 +115,9 @@ def _legend(fig: Figure) -> None:
 
 
 def render_figure3(panels: Sequence[EpisodeGroup], labels: Sequence[str] | None = None, rules: FailureRules | None = None,
-                   dpi: int = 150) -> bytes:
-    """PNG bytes: one row per panel (episode), one column per navigator label (in ``labels`` order)."""
+                   dpi: int = 150, provenance: str = "") -> bytes:
+    """PNG bytes: one row per panel (episode), one column per navigator label (in ``labels`` order);
+    ``provenance`` (world, encoder weights, budget, commit) is printed as the figure's header."""
     if not panels:
         raise ValueError("figure 3 needs at least one episode")
     labels = list(labels or panels[0].traces)
@@ -131,13 +132,15 @@ def render_figure3(panels: Sequence[EpisodeGroup], labels: Sequence[str] | None 
         for j, lab in enumerate(labels):
             _cell(fig, outer[i, j], p, lab, rules, first=j == 0)
     _legend(fig)
+    if provenance:
+        fig.suptitle(provenance, fontsize=9, y=1.0)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
     return buf.getvalue()
 
 
 def write_figure3(path: str | Path, panels: Sequence[EpisodeGroup], labels: Sequence[str] | None = None,
-                  rules: FailureRules | None = None, dpi: int = 150) -> Path:
+                  rules: FailureRules | None = None, dpi: int = 150, provenance: str = "") -> Path:
     """Render and write the PNG atomically; returns ``path``."""
-    atomic_write_bytes(path, render_figure3(panels, labels, rules, dpi))
+    atomic_write_bytes(path, render_figure3(panels, labels, rules, dpi, provenance))
     return Path(path)
