@@ -40,8 +40,8 @@ def atomic_write_json(path: str | Path, obj: object) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
 
 
-def read_json_object(path: str | Path, what: str) -> dict:
-    """Read a JSON object from ``path``; a missing file, bad JSON or a non-object is an
+def read_json(path: str | Path, what: str, kind: type = dict):
+    """Read JSON from ``path``; a missing file, bad JSON or a top level that is not ``kind`` is an
     :class:`~akgvp.errors.InputError` naming the file (``what`` says what the file should be)."""
     from .errors import InputError
 
@@ -52,8 +52,8 @@ def read_json_object(path: str | Path, what: str) -> dict:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as e:
         raise InputError(path, f"line {e.lineno}", "valid JSON", e.msg) from None
-    if not isinstance(data, dict):
-        raise InputError(path, "(top level)", "a JSON object", type(data).__name__)
+    if not isinstance(data, kind):
+        raise InputError(path, "(top level)", what, type(data).__name__)
     return data
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..constants import CATEGORIES, CATEGORY_INDEX, ROOM_TYPES
 from ..errors import InputError
-from ..io import atomic_write_json, read_json_object
+from ..io import atomic_write_json, read_json
 from ..scenes.contract import Scene
 from ..scenes.grid import split_state
 from ..seeding import rng
@@ -77,7 +77,7 @@ def write_episodes(path: str | Path, episodes: list[Episode], header: dict) -> N
 def load_episodes(path: str | Path, scenes: dict[str, Scene] | None = None) -> list[Episode]:
     """Read an episode list; with ``scenes``, check each episode against its scene."""
     path = Path(path)
-    data = read_json_object(path, "an episode list (run `akgvp episodes build`)")
+    data = read_json(path, "an episode list (run `akgvp episodes build`)")
     if not isinstance(data.get("episodes"), list):
         raise InputError(path, "episodes", "a list of episodes under key 'episodes'")
     out = []

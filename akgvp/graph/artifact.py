@@ -15,7 +15,7 @@ import numpy as np
 
 from ..constants import ROOM_TYPES
 from ..errors import InputError
-from ..io import atomic_dir, atomic_write_bytes, atomic_write_json, read_json_object
+from ..io import atomic_dir, atomic_write_bytes, atomic_write_json, read_json
 
 FORMAT = "akgvp-graph"
 VERSION = 1
@@ -70,7 +70,7 @@ def save_graphs(directory: str | Path, graphs: dict[str, KnowledgeGraph], kind: 
 def read_manifest(directory: str | Path, kind: str = "continuous") -> dict:
     """The manifest of ``<directory>/<kind>`` (validated header)."""
     file = Path(directory) / kind / "manifest.json"
-    manifest = read_json_object(file, "a graph artifact (run `akgvp graph build`)")
+    manifest = read_json(file, "a graph artifact (run `akgvp graph build`)")
     if manifest.get("format") != FORMAT:
         raise InputError(file, "format", repr(FORMAT), manifest.get("format"))
     if manifest.get("version") != VERSION:

@@ -24,7 +24,7 @@ from ..constants import (
     VIEWS_PER_POSITION,
 )
 from ..errors import InputError
-from ..io import atomic_dir, atomic_write_json, read_json_object
+from ..io import atomic_dir, atomic_write_json, read_json
 from .grid import split_state, state_key
 
 FORMAT = "akgvp-scene"
@@ -187,7 +187,7 @@ def scene_digest(path: str | Path) -> str:
 
 
 def _read_meta(path: Path) -> dict:
-    return read_json_object(path / META_FILE, "a scene header file (is this a scene folder?)")
+    return read_json(path / META_FILE, "a scene header file (is this a scene folder?)")
 
 
 def _require(meta: dict, key: str, kind: type | tuple, file: Path):

@@ -27,6 +27,7 @@ import numpy as np
 
 from ...constants import CATEGORIES, CATEGORY_INDEX, HORIZONS, ROOM_TYPES, ROTATIONS, room_type_of
 from ...errors import InputError
+from ...io import read_json
 from ..contract import Scene, SceneObject
 from ..grid import HEADING_STEPS, shortest_distances, split_state, state_index, state_key
 
@@ -42,19 +43,6 @@ SIDECAR_FORMAT = "akgvp-savn-sidecar"
 PUBLIC_FOV = 90.0
 #: Agent height (y) written to grid.json for scenes that do not record one.
 DEFAULT_AGENT_Y = 0.9
-
-
-def read_json(file: Path, kind: type, what: str):
-    """``json.load`` of ``file``; a missing or malformed file or a wrong top type is an InputError."""
-    if not file.is_file():
-        raise InputError(file, file.name, what, "missing")
-    try:
-        data = json.loads(file.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(file, f"line {e.lineno}", "valid JSON", e.msg) from None
-    if not isinstance(data, kind):
-        raise InputError(file, "(top level)", what, type(data).__name__)
-    return data
 
 
 def parse_state(key: object, file: Path, field: str) -> tuple[float, float, int, int]:
@@ -88,7 +76,7 @@ def key_of(x: float, z: float, rotation: int, horizon: int) -> str:
 def _read_grid(folder: Path) -> tuple[list[tuple[float, float]], float]:
     """Distinct (x, z) of grid.json in file order, and the agent height y of the first point."""
     file = folder / GRID_FILE
-    points = read_json(file, list, "a list of reachable points {x, y, z}")
+    points = read_json(file, "a list of reachable points {x, y, z}", list)
     xz: dict[tuple[float, float], None] = {}
     for i, pt in enumerate(points):
         if not (isinstance(pt, dict) and all(isinstance(pt.get(k), int | float) for k in "xz")):
@@ -102,7 +90,7 @@ def _read_grid(folder: Path) -> tuple[list[tuple[float, float]], float]:
 def _read_graph(folder: Path, horizons: str):
     """Nodes (parsed keys) and edges (pairs of parsed keys) of graph.json, other horizons handled."""
     file = folder / GRAPH_FILE
-    data = read_json(file, dict, "a networkx node-link graph {nodes, links}")
+    data = read_json(file, "a networkx node-link graph {nodes, links}", dict)
     links_key = "edges" if "edges" in data and "links" not in data else "links"
     for k in ("nodes", links_key):
         if not isinstance(data.get(k), list):
@@ -209,7 +197,7 @@ def find_visible_map(folder: Path, name: str | None = None) -> Path:
 
 def _visibility(file: Path, state_of: dict, graph_nodes: set):
     """Goal-category objects (file order) and, per state, the indices of the objects it sees."""
-    data = read_json(file, dict, "a map {'Type|x|y|z': [state key, ...]}")
+    data = read_json(file, "a map {'Type|x|y|z': [state key, ...]}", dict)
     objects, visible, dropped = [], [[] for _ in state_of], 0
     for oid, states in data.items():
         if not isinstance(states, list):
@@ -262,7 +250,7 @@ def _read_sidecar(folder: Path) -> dict | None:
     file = folder / SIDECAR_FILE
     if not file.is_file():
         return None
-    data = read_json(file, dict, "the akgvp sidecar of an exported scene")
+    data = read_json(file, "the akgvp sidecar of an exported scene", dict)
     if data.get("format") != SIDECAR_FORMAT:
         raise InputError(file, "format", repr(SIDECAR_FORMAT), data.get("format"))
     return data
