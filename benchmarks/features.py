@@ -66,7 +66,7 @@ def bare_rate(encoder, frames: np.ndarray, batch: int) -> tuple[float, float]:
 def build_rate(world: World, encoder, batch: int) -> dict[str, float]:
     """The build as `akgvp features build` runs it: one-off objects/manifest, then every scene
     (read frames, preprocess, forward, fp16, write, flush, progress, hash, manifest)."""
-    with tempfile.TemporaryDirectory(dir=ROOT / "benchmarks") as d:
+    with tempfile.TemporaryDirectory(prefix="akgvp-bench-") as d:
         store = Path(d) / "store"
         start = _clocks()
         write_objects(encoder, store)
@@ -110,7 +110,7 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores, torch {torch.__version__}, threads {args.threads}, load avg {os.getloadavg()[0]:.1f}")
     encoder = create_encoder(args.encoder, "random-init", args.scale)
     encoder.set_channels_last(True)
-    with tempfile.TemporaryDirectory(dir=ROOT / "benchmarks") as d:
+    with tempfile.TemporaryDirectory(prefix="akgvp-bench-") as d:
         world = temp_world(Path(d), args.frames, size)
         frames = np.concatenate([np.asarray(s.frames) for s in world.scenes])
         print(f"world: {len(world.scenes)} toy scenes, {world.n_states} frames {size}x{size}, encoder {encoder.tag}, image {encoder.image_shape}")
