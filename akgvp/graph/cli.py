@@ -39,13 +39,6 @@ def register(sub) -> None:
     b.set_defaults(func=run_build)
 
 
-def encoder_tag(encoder: str, weights: str, scale: str) -> str:
-    """The feature-store folder name of an encoder (:func:`akgvp.encoders.encoder_tag`)."""
-    from ..encoders import encoder_tag as tag
-
-    return tag(encoder, weights, scale)
-
-
 def _object_features(store_dir: Path, encoder: str, weights: str, scale: str) -> tuple[np.ndarray, str]:
     """``(22, D)`` object features and the weights stamp: the feature store's ``objects.npy``
     (written by ``akgvp features build``), else the encoder's text features computed here."""
@@ -123,6 +116,8 @@ def run_build(args) -> int:
     paths = world_paths(args.world, profile.name, args.data_root)
     world = World.open(paths.scenes, profile.scenes("train"))
     scale = profile.encoder_scale if args.scale == "auto" else args.scale
+    from ..encoders import encoder_tag
+
     tag = encoder_tag(args.encoder, args.weights, scale)
     obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, scale)
     out = Path(args.out) if args.out else paths.graphs(tag)
