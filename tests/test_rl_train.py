@@ -123,6 +123,8 @@ def test_cli_train_and_evaluate(data_root, tmp_path, capsys):
                  "--record", "0,1"]) == 0
     out = capsys.readouterr().out
     assert '"SR"' in out and (tmp_path / "r/eval/val-last/episodes.csv").is_file()
+    assert main(["evaluate", "--run-dir", str(tmp_path / "r"), "--record", "0,x"]) == 2
+    assert "--record" in capsys.readouterr().err
     rrd = tmp_path / "r/eval/val-last/episodes.rrd"
     assert "Rerun recording" in out and rrd.stat().st_size > 0
     rerun = Path(sys.executable).parent / "rerun"

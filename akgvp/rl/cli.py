@@ -77,7 +77,7 @@ def _evaluate(args) -> int:
     if args.seed is not None:
         cfg = cfg.model_copy(update={"seed": args.seed})
     out = Path(args.out) if args.out else run_dir / "eval" / f"{cfg.eval.episodes}-{args.checkpoint if args.checkpoint in ('best', 'last') else 'custom'}"
-    record = [int(x) for x in args.record.split(",")] if args.record else None
+    record = _record_indices(args.record)
     result = evaluate(_checkpoint(run_dir, args.checkpoint), cfg, out, record=record)
     print(json.dumps({k: round(v, 4) for k, v in result.metrics.items()}))
     print(f"per-episode CSV: {result.csv}")
@@ -87,6 +87,19 @@ def _evaluate(args) -> int:
         stats = record_traces(cfg, result.traces, out / "episodes.rrd")
         print(f"Rerun recording: {out / 'episodes.rrd'} ({stats.bytes} bytes, {stats.steps} steps)")
     return 0
+
+
+def _record_indices(text: str | None) -> list[int] | None:
+    """``"0,3,7" -> [0, 3, 7]``; anything else is an InputError naming ``--record``."""
+    if not text:
+        return None
+    try:
+        out = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise InputError(None, "--record", "comma-separated episode indices, e.g. 0,3,7", text) from None
+    if min(out) < 0:
+        raise InputError(None, "--record", "episode indices >= 0", text)
+    return out
 
 
 def register(subparsers) -> None:
