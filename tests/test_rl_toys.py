@@ -4,6 +4,7 @@ and the observation builder checked on them."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from toys import toy_scene
 
@@ -66,6 +67,18 @@ def test_builder_gathers_the_rows_of_each_state():
     np.testing.assert_array_equal(obs.visible.numpy(), world.category_visible[eo.state])
     assert obs.episode_start.all() and (obs.prev_action == -1).all()
     assert builder.dims.img_channels == 16 and builder.dims.obj_dim == 24 and builder.dims.img_size == 7
+
+
+def test_detector_none_reports_nothing_and_oracle_the_ground_truth():
+    world, builder, _ = toy_setup()
+    fridge_view = int(np.flatnonzero(world.category_visible[:, CATEGORY_INDEX["Fridge"]])[0])
+    eo = VecObjectNav(world, 1, seed=0).reset()
+    eo.state[:] = fridge_view
+    blind = ObservationBuilder(world, builder.store, detector="none")
+    assert bool(builder(eo).visible[0, CATEGORY_INDEX["Fridge"]])
+    assert not blind(eo).visible.any()
+    with pytest.raises(ValueError, match="detector"):
+        ObservationBuilder(world, builder.store, detector="dino")
 
 
 def test_builder_view_feature_is_the_visible_objects_mean():

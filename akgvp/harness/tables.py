@@ -110,6 +110,13 @@ def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
+#: How the header words ``RunConfig.detector``.
+DETECTOR_NOTE = {
+    "oracle": "ground-truth visibility (an oracle), read by Baseline, HOZ, L-sTDE and AKGVP (released) only",
+    "none": "none: every row sees only encoder features, the target and the previous action",
+}
+
+
 def _distinct(runs: pd.DataFrame, tag: str) -> str:
     col = f"tags.{TAG}{tag}"
     if col not in runs or runs.empty:
@@ -125,6 +132,8 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
         "table": f"Table {spec.table}: {spec.title}", "world": spec.world, "profile": spec.profile,
         "weights": weights + (f"  ** {RANDOM_INIT_WARNING} **" if "random-init" in weights else ""),
         "budget": " / ".join(f"{b:,}" for b in budgets) + " training env steps per run (per row in 'Steps')",
+        "encoder": ", ".join(sorted({f"{j.cfg.encoder.name} ({j.cfg.encoder.resolved_scale(j.cfg.profile)} scale)" for j in jobs})),
+        "detector": ", ".join(sorted({DETECTOR_NOTE[j.cfg.detector] for j in jobs})),
         "seeds": ", ".join(str(s) for s in spec.seeds), "commit": _distinct(runs, "git_commit"),
         "runs": f"{len(runs)} finished of {len(jobs)} expected",
         "std": "± is the sample standard deviation over seeds (ddof=1); the paper does not say which",

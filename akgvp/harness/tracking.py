@@ -84,6 +84,7 @@ def provenance_tags(job: RunJob) -> dict[str, str]:
         "world": cfg.world, "profile": cfg.profile, "family": job.family, "table": job.table,
         "variant": job.variant, "seed": str(job.seed), "digest": job.digest,
         "encoder": cfg.encoder.name, "weights": cfg.encoder.weights, "weights_stamp": weights_stamp(cfg),
+        "encoder_scale": cfg.encoder.resolved_scale(cfg.profile), "detector": cfg.detector,
         "navigator": cfg.navigator.name, "git_commit": git_commit(),
         "budget_steps": str(cfg.train.total_steps),
     }

@@ -46,7 +46,7 @@ def open_builder(cfg: RunConfig, world: World) -> ObservationBuilder:
     from ..graph.observe import view_features
 
     store = FeatureStore.open(run_paths(cfg).features(encoder_tag(cfg)), world)
-    return ObservationBuilder(world, store, view_features(world, store.object_features))
+    return ObservationBuilder(world, store, view_features(world, store.object_features), cfg.detector)
 
 
 @dataclass

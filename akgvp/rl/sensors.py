@@ -2,8 +2,8 @@
 
 The environment speaks in global state indices (:class:`~akgvp.envs.vec.EnvObs`); navigators
 read features (:class:`~akgvp.policy.base.Obs`). The builder gathers, per row: the image map of
-the state from the feature store, the target's object feature, the ground-truth visible goal
-categories and the current view's graph feature (eq. 1 on the current view,
+the state from the feature store, the target's object feature, the detected goal categories
+(ground-truth visibility, or none: ``RunConfig.detector``) and the current view's graph feature (eq. 1 on the current view,
 :func:`akgvp.graph.observe.view_features`).
 """
 
@@ -25,7 +25,8 @@ class ObservationBuilder:
     world's global states.
     """
 
-    def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None):
+    def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None,
+                 detector: str = "oracle"):
         self.world, self.store = world, store
         self.object_features = torch.from_numpy(np.ascontiguousarray(store.object_features, dtype=np.float32))
         d = self.object_features.shape[1]
@@ -36,7 +37,11 @@ class ObservationBuilder:
             raise ValueError(f"view features must be ({world.n_states}, {d}) and ({world.n_states},), got {vf.shape} and {has.shape}")
         self.view_feature = torch.from_numpy(np.ascontiguousarray(vf, dtype=np.float32))
         self.view_has_object = torch.from_numpy(np.asarray(has, dtype=bool))
-        self.visible = torch.from_numpy(np.asarray(world.category_visible, dtype=bool))
+        if detector not in ("oracle", "none"):
+            raise ValueError(f"detector must be 'oracle' or 'none', got {detector!r}")
+        visible = np.asarray(world.category_visible, dtype=bool)
+        #: ``(G, 22)`` what the detector reports per global state: ground truth, or nothing.
+        self.visible = torch.from_numpy(visible if detector == "oracle" else np.zeros_like(visible))
 
     @property
     def dims(self) -> InputDims:
