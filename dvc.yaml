@@ -17,27 +17,29 @@ stages:
     outs:
       - data/${world}/${profile}/episodes
   features-clip:
-    cmd: akgvp features build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights}
-    params: [weights]
+    cmd: akgvp features build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --scale ${encoder_scale}
+    params: [weights, encoder_scale]
     deps:
       - data/${world}/${profile}/scenes
     outs:
       - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
   features-imagenet:
-    cmd: akgvp features build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights}
-    params: [imagenet_weights]
+    cmd: akgvp features build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights} --scale ${encoder_scale}
+    params: [imagenet_weights, encoder_scale]
     deps:
       - data/${world}/${profile}/scenes
     outs:
       - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
   graph-clip:
-    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --zones ${zones} --no-figures
+    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --scale ${encoder_scale} --zones ${zones} --no-figures
+    params: [zones]
     deps:
       - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
     outs:
       - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}
   graph-imagenet:
-    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights} --zones ${zones} --no-figures
+    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights} --scale ${encoder_scale} --zones ${zones} --no-figures
+    params: [zones]
     deps:
       - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
     outs:
@@ -51,8 +53,9 @@ stages:
     do:
       cmd: >-
         akgvp run ${item} --profile ${profile} --world ${world} --weights ${weights}
-        --imagenet-weights ${imagenet_weights} --jobs ${jobs} --die-with-parent --summary reports/runs/${key}.json
-      params: [jobs]
+        --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
+        --jobs ${jobs} --die-with-parent --summary reports/runs/${key}.json
+      params: [jobs, encoder_scale, detector]
       deps:
         - ${item}
         - experiments/base.yaml
@@ -65,7 +68,9 @@ stages:
   tables:
     cmd: >-
       akgvp tables --profile ${profile} --world ${world} --weights ${weights}
-      --imagenet-weights ${imagenet_weights} --out reports/tables
+      --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
+      --out reports/tables
+    params: [encoder_scale, detector]
     deps:
       - reports/runs/main.json
       - reports/runs/zeroshot.json

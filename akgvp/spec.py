@@ -252,11 +252,16 @@ def resolve(spec: ExperimentSpec, spec_path: str | Path, variant: Variant, seed:
 def with_overrides(spec: ExperimentSpec, *, profile: str | None = None, world: str | None = None,
                    weights: dict[str, str] | None = None, seeds: list[int] | None = None,
                    variants: list[str] | None = None, data_root: str | None = None,
+                   encoder_scale: str | None = None, detector: str | None = None,
                    file: str | Path | None = None) -> ExperimentSpec:
-    """A copy of ``spec`` with the command line's switches applied (``--profile`` etc.)."""
+    """A copy of ``spec`` with the command line's switches applied (``--profile`` etc.).
+
+    ``data_root``, ``encoder_scale`` and ``detector`` join the spec's ``defaults`` (a variant's
+    own overrides still win)."""
     data = spec.model_dump()
-    if data_root is not None:
-        data["defaults"] = deep_merge(data["defaults"], {"data_root": str(data_root)})
+    extra = {"data_root": None if data_root is None else str(data_root), "detector": detector,
+             "encoder": None if encoder_scale is None else {"scale": encoder_scale}}
+    data["defaults"] = deep_merge(data["defaults"], {k: v for k, v in extra.items() if v is not None})
     data.update({k: v for k, v in {"profile": profile, "world": world, "seeds": seeds}.items() if v is not None})
     if weights:
         data["weights"] = {**data["weights"], **weights}

@@ -14,8 +14,10 @@ budget:
   tiny:        # the test suite: seconds
     train: {total_steps: 300, workers: 1, envs_per_worker: 4, val_every: 150, checkpoint_every: 150}
     eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
-  demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds
-    train: {total_steps: 30000, workers: 1, envs_per_worker: 16, val_every: 10000, checkpoint_every: 5000}
+  demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds. 30k steps is 0.02 % of the
+               # paper's budget, so lr is 10x the released 1e-4 and updates come every 10 steps
+               # (benchmarks/learning_check: the released values learn nothing in that budget)
+    train: {total_steps: 30000, workers: 1, envs_per_worker: 16, rollout: 10, lr: 1.0e-3, val_every: 10000, checkpoint_every: 5000}
     eval: {batch: 64}
   paper-size:  # the paper: 6 M episodes x 30 steps, 12 A3C workers
     train: {total_steps: 180000000, workers: 12, envs_per_worker: 1, val_every: 1000000, checkpoint_every: 500000}

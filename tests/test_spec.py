@@ -116,6 +116,11 @@ def test_command_line_overrides(minimal: Path):
     assert [(j.variant, j.seed, j.cfg.profile, j.cfg.world) for j in jobs] == [("B", 5, "demo", "thor")]
     with pytest.raises(InputError, match="--variant"):
         S.with_overrides(spec, variants=["nope"])
+    tiny = S.expand(S.with_overrides(spec, encoder_scale="tiny", detector="none"), minimal)
+    assert [(j.cfg.encoder.scale, j.cfg.detector) for j in tiny] == [("tiny", "none")]
+    assert tiny[0].digest != jobs[0].digest
+    with pytest.raises(InputError, match="defaults.detector"):
+        S.expand(S.with_overrides(spec, detector="dino"), minimal)
 
 
 BAD = [

@@ -17,6 +17,8 @@ def _matrix_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", help="override the spec's world (synthetic | thor | savn)")
     p.add_argument("--weights", help="CLIP RN50 weights (random-init | openai | pretrained | FILE)")
     p.add_argument("--imagenet-weights", help="ImageNet RN50 weights (random-init | IMAGENET1K_V2 | pretrained | FILE)")
+    p.add_argument("--encoder-scale", choices=("auto", "full", "tiny"), help="encoder architecture scale of every run (default: the spec's, i.e. the profile's)")
+    p.add_argument("--detector", choices=("oracle", "none"), help="what fills the detections of the detector-based navigators (RunConfig.detector)")
     p.add_argument("--seeds", type=int, nargs="+", help="override the spec's seeds")
     p.add_argument("--variant", action="append", help="only this row (repeatable)")
     p.add_argument("--data-root", help="data root (default $AKGVP_DATA or ./data)")
@@ -28,7 +30,8 @@ def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJ
     spec, _ = check(path)
     weights = {k: v for k, v in {"clip-rn50": args.weights, "imagenet-rn50": args.imagenet_weights}.items() if v}
     spec = with_overrides(spec, profile=args.profile, world=args.world, weights=weights, seeds=args.seeds,
-                          variants=args.variant, data_root=args.data_root, file=path)
+                          variants=args.variant, data_root=args.data_root,
+                          encoder_scale=args.encoder_scale, detector=args.detector, file=path)
     return spec, expand(spec, path)
 
 
