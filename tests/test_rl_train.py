@@ -159,12 +159,22 @@ def test_reward_rises_on_a_toy_scene():
     assert np.mean(reward[-3:]) > np.mean(reward[:2]) + 0.5, reward
 
 
-def test_unfrozen_encoder_is_refused_not_silently_frozen(tmp_path):
-    from akgvp.errors import InputError
-    from akgvp.rl.config import RunConfig
-    from akgvp.rl.train import train
+def test_unfrozen_encoder_trains_in_the_loop_and_evaluates(data_root, tmp_path):
+    """Table III "frozen: no": the trunk's weights move with A3C, live in the checkpoint, and the
+    evaluator rebuilds the same in-the-loop navigator (deterministically)."""
+    from akgvp.encoders import create_encoder
+    from akgvp.rl.evaluate import evaluate
 
-    cfg = RunConfig.model_validate({"profile": "tiny", "encoder": {"frozen": False, "weights": "random-init"}})
-    with pytest.raises(InputError, match="encoder.frozen"):
-        train(cfg, tmp_path / "run")
-    assert not (tmp_path / "run" / "config.json").exists()
+    cfg = _cfg(data_root, total_steps=96, checkpoint_every=48, val_every=96)
+    cfg = cfg.model_copy(update={"encoder": cfg.encoder.model_copy(update={"frozen": False})})
+    res = train(cfg, tmp_path / "run")
+    state = torch.load(res.best_checkpoint, weights_only=True)["model"]
+    trunk = {k.removeprefix("trunk."): v for k, v in state.items() if k.startswith("trunk.")}
+    fresh = create_encoder("clip-rn50", "random-init", "tiny").trunk.state_dict()
+    assert trunk.keys() == fresh.keys()
+    moved = [k for k in fresh if fresh[k].is_floating_point() and not torch.equal(trunk[k], fresh[k])]
+    assert any(k.startswith("body.layer4") for k in moved), moved
+    assert not any("running_mean" in k for k in moved)  # BatchNorm statistics stay frozen
+    a = evaluate(res.best_checkpoint, cfg, tmp_path / "e1").metrics
+    b = evaluate(res.best_checkpoint, cfg, tmp_path / "e2").metrics
+    assert a == b

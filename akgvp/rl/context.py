@@ -22,6 +22,7 @@ from ..errors import InputError
 from ..paths import WorldPaths, world_paths
 from ..policy.akgvp import MissingArtifact
 from ..policy.base import InputDims, Navigator, create_navigator
+from ..policy.unfrozen import EncoderInTheLoop
 from ..profiles import get_profile
 from ..scenes.world import World
 from .config import RunConfig
@@ -46,7 +47,8 @@ def open_builder(cfg: RunConfig, world: World) -> ObservationBuilder:
     from ..graph.observe import view_features
 
     store = FeatureStore.open(run_paths(cfg).features(encoder_tag(cfg)), world)
-    return ObservationBuilder(world, store, view_features(world, store.object_features), cfg.detector)
+    return ObservationBuilder(world, store, view_features(world, store.object_features), cfg.detector,
+                              frames=not cfg.encoder.frozen)
 
 
 @dataclass
@@ -66,9 +68,17 @@ class TrainingContext:
         """A fresh navigator (weights from the torch RNG: seed first for reproducibility)."""
         nc = self.cfg.navigator
         try:
-            return create_navigator(nc.name, self.dims, nc.options, **self.context)
+            nav = create_navigator(nc.name, self.dims, nc.options, **self.context)
         except MissingArtifact as e:
             raise InputError(self.context["graphs_dir"], "graphs", f"{e} (run `akgvp graph build`)", "missing") from None
+        return nav if self.cfg.encoder.frozen else EncoderInTheLoop(nav, self.trainable_trunk())
+
+    def trainable_trunk(self) -> torch.nn.Module:
+        """The encoder's image trunk with gradients on (Table III "frozen: no"), same weights as the store."""
+        from ..encoders import create_encoder
+
+        e = self.cfg.encoder
+        return create_encoder(e.name, e.weights, e.resolved_scale(self.cfg.profile)).unfreeze()
 
 
 def navigator_context(cfg: RunConfig, train_world: World) -> dict:

@@ -26,7 +26,7 @@ class ObservationBuilder:
     """
 
     def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None,
-                 detector: str = "oracle"):
+                 detector: str = "oracle", frames: bool = False):
         self.world, self.store = world, store
         self.object_features = torch.from_numpy(np.ascontiguousarray(store.object_features, dtype=np.float32))
         d = self.object_features.shape[1]
@@ -35,6 +35,9 @@ class ObservationBuilder:
         vf, has = view_features
         if vf.shape != (world.n_states, d) or has.shape != (world.n_states,):
             raise ValueError(f"view features must be ({world.n_states}, {d}) and ({world.n_states},), got {vf.shape} and {has.shape}")
+        #: With ``frames``: RGB frames go into ``Obs.frames`` and the store's f_img is not read
+        #: (an unfrozen encoder computes it, :class:`akgvp.policy.unfrozen.EncoderInTheLoop`).
+        self.frames = frames
         self.view_feature = torch.from_numpy(np.ascontiguousarray(vf, dtype=np.float32))
         self.view_has_object = torch.from_numpy(np.asarray(has, dtype=bool))
         if detector not in ("oracle", "none"):
@@ -53,7 +56,7 @@ class ObservationBuilder:
         g = np.asarray(env_obs.state, dtype=np.int64)
         gt = torch.from_numpy(g)
         target = torch.from_numpy(np.asarray(env_obs.target, dtype=np.int64))
-        f_img = torch.from_numpy(np.asarray(self.store.gather(g))).float()
+        f_img = torch.empty(len(g), 0) if self.frames else torch.from_numpy(np.asarray(self.store.gather(g))).float()
         return Obs(
             f_img=f_img,
             f_obj=self.object_features[target],
@@ -64,4 +67,12 @@ class ObservationBuilder:
             view_feature=self.view_feature[gt],
             view_has_object=self.view_has_object[gt],
             episode_start=torch.from_numpy(np.asarray(env_obs.episode_start, dtype=bool)),
+            frames=self.gather_frames(g) if self.frames else None,
         )
+
+    def gather_frames(self, g: np.ndarray) -> torch.Tensor:
+        """``(B, H, W, 3)`` uint8 RGB frames of global states ``g`` (from the memory-mapped scenes)."""
+        w = self.world
+        scene = w.scene_of_state[g]
+        local = g - w.offsets[scene]
+        return torch.from_numpy(np.stack([w.scenes[i].frames[s] for i, s in zip(scene, local, strict=True)]))

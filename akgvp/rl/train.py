@@ -142,10 +142,6 @@ def train(cfg: RunConfig, run_dir: Path, log: Log | None = None, resume: bool = 
 
 
 def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> TrainResult:
-    if not cfg.encoder.frozen:
-        # The encoder supports gradients (akgvp.encoders Encoder.unfreeze) but this trainer reads
-        # f_img from the feature store only; refusing is better than a silently frozen row.
-        raise InputError(None, "encoder.frozen", "true (training the encoder in the A3C loop is not implemented yet)", False)
     if resume:
         _check_resume_config(run_dir, cfg)
     atomic_write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
