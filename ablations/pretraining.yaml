@@ -35,3 +35,15 @@ variants:
 # A3C graph; the trainer refuses `encoder.frozen: false` until that lands (akgvp.rl.train), so the
 # rows are not listed here rather than silently run frozen. Their paper numbers stay in the
 # reference column of the table.
+  - name: ImageNet, trained
+    reference: ImageNet, trained
+    columns: {Pre-training: ImageNet, Frozen: "no"}
+    overrides: {encoder: {name: imagenet-rn50, frozen: false}}
+    budget: &unfrozen   # the trunk runs forward + backward at every step (akgvp/policy/unfrozen.py)
+      tiny: {train: {total_steps: 64}}
+      demo: {train: {total_steps: 6000, val_every: 6000, checkpoint_every: 2000}}
+  - name: CLIP, trained
+    reference: CLIP, trained
+    columns: {Pre-training: CLIP, Frozen: "no"}
+    overrides: {encoder: {name: clip-rn50, frozen: false}}
+    budget: *unfrozen

@@ -175,7 +175,7 @@ def test_kill_9_midway_then_rerun_no_duplicate_no_loss(setup, tmp_path: Path):
     (tmp_path / "spec.yaml").write_text(SPEC.replace("seeds: [0, 1]", "seeds: [0]"))
     _, jobs = check(tmp_path / "spec.yaml")
     script = KILL_SCRIPT.format(here=str(HERE), spec=str(tmp_path / "spec.yaml"), runs=str(runs_root), uri=uri)
-    env = {**os.environ, "FAKE_SLEEP": "0.4"}
+    env = {**os.environ, "FAKE_SLEEP": "1.5"}  # long enough that a loaded CPU still kills mid-run
     proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env=env, start_new_session=True)
     deadline = time.time() + 90
     progress = lambda: list(runs_root.glob("*/*/*/progress.json"))  # noqa: E731

@@ -15,7 +15,7 @@ from akgvp.errors import InputError
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_SPECS = {
     "experiments/main.yaml": ("I", 8), "experiments/zeroshot.yaml": ("II", 6),
-    "ablations/pretraining.yaml": ("III", 2), "ablations/components.yaml": ("IV", 5),
+    "ablations/pretraining.yaml": ("III", 4), "ablations/components.yaml": ("IV", 5),
 }
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
@@ -70,7 +70,7 @@ def test_table_rows_have_the_papers_switches():
     enc = {j.variant: j.cfg.encoder for j in jobs}
     assert enc["ImageNet, frozen"].name == "imagenet-rn50" and enc["ImageNet, frozen"].frozen
     assert enc["CLIP, frozen"].name == "clip-rn50" and enc["CLIP, frozen"].frozen
-    assert not any(not e.frozen for e in enc.values())  # the trainer refuses unfrozen encoders
+    assert not enc["ImageNet, trained"].frozen and not enc["CLIP, trained"].frozen
     _, jobs = S.check(ROOT / "experiments/zeroshot.yaml")
     assert all(j.cfg.train.zero_shot and j.cfg.eval.episodes == "zeroshot-test" for j in jobs)
 
