@@ -20,7 +20,7 @@ budget:
     train: {total_steps: 180000000, workers: 12, envs_per_worker: 1, val_every: 1000000, checkpoint_every: 500000}
 base: ../experiments/base.yaml
 defaults:
-  navigator: {name: akgvp-ci}
+  navigator: {name: akgvp-ci, options: {done_gate: true}}   # released action_at_scale
 columns: [f_img, f_obj, f_gra, f_act]
 variants:
   - name: f_obj only

@@ -9,7 +9,7 @@ weights: {clip-rn50: random-init, imagenet-rn50: random-init}   # no download he
 seeds: [0, 1, 2]
 base: ../experiments/base.yaml
 defaults:
-  navigator: {name: akgvp-ci}
+  navigator: {name: akgvp-ci, options: {done_gate: true}}   # released action_at_scale
 budget:
   tiny:        # the test suite: seconds
     train: {total_steps: 300, workers: 1, envs_per_worker: 4, val_every: 150, checkpoint_every: 150}

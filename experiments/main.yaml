@@ -43,10 +43,10 @@ variants:
     overrides: {navigator: {name: akgvp-released}}
   - name: AKGVP (Base)
     reference: AKGVP (Base)
-    overrides: {navigator: {name: akgvp-base}}
+    overrides: {navigator: {name: akgvp-base, options: {done_gate: true}}}   # released action_at_scale
   - name: AKGVP (CI)
     reference: AKGVP (CI)
-    overrides: {navigator: {name: akgvp-ci}}
+    overrides: {navigator: {name: akgvp-ci, options: {done_gate: true}}}   # released action_at_scale
 # akgvp sweep: tuned on val SR, pruned on the intermediate val SR. M zones and epsilon are not
 # listed: the graph artifact is built ahead by `akgvp graph build --zones --epsilon`, not per run.
 sweep:

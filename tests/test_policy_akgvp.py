@@ -8,10 +8,18 @@ import pytest
 import torch
 from test_rl_toys import toy_setup
 
+from akgvp.constants import DONE
 from akgvp.envs.vec import VecObjectNav
 from akgvp.policy import create_navigator, navigator_names
 from akgvp.policy.akgvp import MissingArtifact
-from akgvp.policy.common import LSTMStack, counterfactual, one_hot_action, tde_logits, tde_scale
+from akgvp.policy.common import (
+    LSTMStack,
+    counterfactual,
+    done_gate,
+    one_hot_action,
+    tde_logits,
+    tde_scale,
+)
 
 torch.set_num_threads(1)
 
@@ -96,7 +104,21 @@ def test_ci_logits_are_the_total_direct_effect(setup):
     maps = ci._maps(obs, f_gra)
     fact = ci._decide(maps, state)[0]
     cf = ci._decide({k: (torch.zeros_like(v) if k in ("img", "gra") else v) for k, v in maps.items()}, state)[0]
-    torch.testing.assert_close(_out(ci, obs, state), 1.3 * fact - 0.3 * cf)
+    torch.testing.assert_close(_out(ci, obs, state), done_gate(1.3 * fact - 0.3 * cf, obs))
+
+
+def test_done_gate_follows_the_detector(setup):
+    """Released action_at_scale: Done's logit is 0 unless the target is detected, then x0.58."""
+    builder, graphs, obs = setup
+    visible = torch.zeros_like(obs.visible)
+    visible[::2] = True  # the target is detected in every other row
+    obs = dataclasses.replace(obs, visible=visible)
+    gated, raw = (_nav("akgvp-base", builder, graphs, done_gate=g) for g in (True, False))
+    state = raw.initial_state(obs)
+    a, b = _out(gated, obs, state), _out(raw, obs, state)
+    seen = obs.visible.gather(1, obs.target.view(-1, 1))[:, 0]
+    torch.testing.assert_close(a[:, DONE], torch.where(seen, 0.58 * b[:, DONE], torch.zeros_like(b[:, DONE])))
+    torch.testing.assert_close(a[:, :DONE], b[:, :DONE])
 
 
 def test_ci_kappa_scale_uses_the_controller(setup):

@@ -76,7 +76,8 @@ def test_detector_none_reports_nothing_and_oracle_the_ground_truth():
     eo.state[:] = fridge_view
     blind = ObservationBuilder(world, builder.store, detector="none")
     assert bool(builder(eo).visible[0, CATEGORY_INDEX["Fridge"]])
-    assert not blind(eo).visible.any()
+    assert not blind(eo).visible.any() and not blind(eo).view_has_object.any()
+    assert not blind(eo).view_feature.any() and bool(builder(eo).view_has_object[0])
     with pytest.raises(ValueError, match="detector"):
         ObservationBuilder(world, builder.store, detector="dino")
 

@@ -148,7 +148,7 @@ def test_reward_rises_on_a_toy_scene():
     torch.manual_seed(0)
     world, builder, graphs = toy_setup(3, 2, channels=24, side=2, dim=22, informative=True)
     cfg = RunConfig.model_validate({"train": {"envs_per_worker": 16, "rollout": 10, "lr": 3e-3}})
-    nav = create_navigator("akgvp-base", builder.dims, {"hidden": 64, "lstm_layers": 1, "use_gra": False})
+    nav = create_navigator("akgvp-base", builder.dims, {"hidden": 64, "lstm_layers": 1, "use_gra": False, "done_gate": False})
     learner = Learner(cfg, world, builder, nav, nav, SharedAdam(nav.parameters(), lr=3e-3))
     sr, reward = [], []
     for chunk in range(11):

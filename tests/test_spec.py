@@ -65,7 +65,7 @@ def test_paper_specs_check_and_expand(rel: str):
 def test_table_rows_have_the_papers_switches():
     _, jobs = S.check(ROOT / "ablations/components.yaml")
     first = next(j for j in jobs if j.variant == "f_obj only").cfg.navigator.options
-    assert first == {"use_img": False, "use_obj": True, "use_gra": False, "use_act": False}
+    assert first == {"done_gate": True, "use_img": False, "use_obj": True, "use_gra": False, "use_act": False}
     _, jobs = S.check(ROOT / "ablations/pretraining.yaml")
     enc = {j.variant: j.cfg.encoder for j in jobs}
     assert enc["ImageNet, frozen"].name == "imagenet-rn50" and enc["ImageNet, frozen"].frozen

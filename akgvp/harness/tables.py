@@ -112,7 +112,7 @@ def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
 
 #: How the header words ``RunConfig.detector``.
 DETECTOR_NOTE = {
-    "oracle": "ground-truth visibility (an oracle), read by Baseline, HOZ, L-sTDE and AKGVP (released) only",
+    "oracle": "ground-truth visibility (an oracle, stronger than the papers' detectors), read by every row but Random and EmbCLIP",
     "none": "none: every row sees only encoder features, the target and the previous action",
 }
 

@@ -30,6 +30,7 @@ from .common import (
     PointwiseFusion,
     VectorEmbedding,
     counterfactual,
+    done_gate,
     random_keep,
     tde_logits,
     tde_scale,
@@ -54,6 +55,7 @@ class AKGVPOptions(NavigatorOptions):
     lstm_layers: int = Field(2, ge=1, description="LSTM layers (released code: nn.LSTM(3136, 512, 2)).")
     dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
     vector_embed: int = Field(32, ge=1, description="Channels of the tiled f_obj and f_gra maps (our choice; the released code uses 22-channel maps).")
+    done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x the detector's report of the target in view (released code's action_at_scale; the paper is silent). Reads Obs.visible, so RunConfig.detector decides what it sees.")
 
 
 class AKGVPCIOptions(AKGVPOptions):
@@ -81,6 +83,10 @@ class AKGVPBase(Navigator):
 
     Context: ``graphs=`` the per-room knowledge graphs (``load_graphs``) or ``controller=`` a
     ready high-level controller module; needed only when f_gra is on. Other context is ignored.
+
+    ``done_gate`` (default on): Done's logit times 0.58 x the detector's report of the target, as
+    the released code's ``action_at_scale`` does (the paper does not mention it); with
+    ``RunConfig.detector: none`` the gate sees nothing and only caps Done's logit at 0.
     """
 
     name = "akgvp-base"
@@ -152,7 +158,10 @@ class AKGVPBase(Navigator):
     def step(self, obs: Obs, state: State) -> NavOutput:
         f_gra, hl_state, info = self._high_level(obs, state)
         logits, value, h, c = self._decide(self._maps(obs, f_gra), state)
-        return NavOutput(logits, value, {"h": h, "c": c, **hl_state}, info or None)
+        return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state}, info or None)
+
+    def _gate(self, logits: Tensor, obs: Obs) -> Tensor:
+        return done_gate(logits, obs) if self.opts.done_gate else logits
 
 
 @register_navigator
@@ -190,10 +199,10 @@ class AKGVPCI(AKGVPBase):
             keep = random_keep(obs.batch_size, self.opts.train_zero_p, obs.target.device)
             maps = {k: (v * keep if k in self.CF_KEYS else v) for k, v in maps.items()}
             logits, value, h, c = self._decide(maps, state)
-            return NavOutput(logits, value, {"h": h, "c": c, **hl_state}, info or None)
+            return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state}, info or None)
         fact, value, h, c = self._decide(maps, state)
         cf_maps = {k: (counterfactual(v, self.opts.counterfactual) if k in self.CF_KEYS else v) for k, v in maps.items()}
         cf, _, _, _ = self._decide(cf_maps, state)
         s = self._scale(info, obs.batch_size, fact.device)
         info = {**info, "tde_scale": s}
-        return NavOutput(tde_logits(fact, cf, s), value, {"h": h, "c": c, **hl_state}, info)
+        return NavOutput(self._gate(tde_logits(fact, cf, s), obs), value, {"h": h, "c": c, **hl_state}, info)

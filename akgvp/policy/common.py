@@ -26,6 +26,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..constants import DONE
+
 #: Hidden size of the LSTM (released code ``--hidden-state-sz 512``).
 HIDDEN: int = 512
 #: Dropout of the released code (``--dropout-rate 0.25``).
@@ -210,3 +212,18 @@ def random_keep(batch: int, p_zero: float, device: torch.device | None = None) -
     ``rand_zero``, drawn every step; per row here because a batch holds several episodes)."""
     keep = (torch.rand(batch, device=device) >= p_zero).float()
     return keep.view(batch, 1, 1, 1)
+
+
+#: Released ``action_at_scale``: Done's logit is multiplied by 0.58 x the target's detection
+#: confidence (here 1 if the detector reports the target in view, else 0), the other logits by 1.
+DONE_GATE_SCALE: float = 0.58
+
+
+def done_gate(logits: Tensor, obs, scale: float = DONE_GATE_SCALE) -> Tensor:
+    """Released ``actor_out * action_at``: ``logits (B, 6)`` with Done's logit times
+    ``scale * visible[target]`` (so 0 while the detector does not report the target), others
+    unchanged. ``obs``: an :class:`akgvp.policy.base.Obs` (reads ``visible`` and ``target``)."""
+    seen = obs.visible.gather(1, obs.target.view(-1, 1)).float()
+    gate = torch.ones_like(logits)
+    gate[:, DONE] = scale * seen[:, 0]
+    return logits * gate

@@ -87,5 +87,5 @@ class RunConfig(_Model):
     navigator: NavigatorConfig = Field(default_factory=NavigatorConfig, description="Navigator.")
     train: TrainConfig = Field(default_factory=TrainConfig, description="Training.")
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Evaluation.")
-    detector: Literal["oracle", "none"] = Field("oracle", description="What fills Obs.visible, the per-category detections read by Baseline, HOZ, L-sTDE and the released AKGVP (the papers' Faster R-CNN / DETR): 'oracle' = the world's ground-truth visibility (far stronger than a real detector), 'none' = all zeros, so every navigator sees only the encoder's features, the target and the previous action. AKGVP-Base/CI, EmbCLIP and Random never read it.")
+    detector: Literal["oracle", "none"] = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action. EmbCLIP and Random never read it.")
     seed: int = Field(0, description="Seed of everything in this run.")

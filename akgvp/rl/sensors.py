@@ -27,12 +27,16 @@ class ObservationBuilder:
 
     def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None,
                  detector: str = "oracle", frames: bool = False):
+        if detector not in ("oracle", "none"):
+            raise ValueError(f"detector must be 'oracle' or 'none', got {detector!r}")
         self.world, self.store = world, store
         self.object_features = torch.from_numpy(np.ascontiguousarray(store.object_features, dtype=np.float32))
         d = self.object_features.shape[1]
         if view_features is None:
             view_features = (np.zeros((world.n_states, d), np.float32), np.zeros(world.n_states, bool))
         vf, has = view_features
+        if detector == "none":  # eq. 1 of the current view is built from detections too
+            vf, has = np.zeros_like(vf), np.zeros_like(has)
         if vf.shape != (world.n_states, d) or has.shape != (world.n_states,):
             raise ValueError(f"view features must be ({world.n_states}, {d}) and ({world.n_states},), got {vf.shape} and {has.shape}")
         #: With ``frames``: RGB frames go into ``Obs.frames`` and the store's f_img is not read
@@ -40,8 +44,6 @@ class ObservationBuilder:
         self.frames = frames
         self.view_feature = torch.from_numpy(np.ascontiguousarray(vf, dtype=np.float32))
         self.view_has_object = torch.from_numpy(np.asarray(has, dtype=bool))
-        if detector not in ("oracle", "none"):
-            raise ValueError(f"detector must be 'oracle' or 'none', got {detector!r}")
         visible = np.asarray(world.category_visible, dtype=bool)
         #: ``(G, 22)`` what the detector reports per global state: ground truth, or nothing.
         self.visible = torch.from_numpy(visible if detector == "oracle" else np.zeros_like(visible))

@@ -15,13 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ...constants import DONE
 from ..base import Obs
-from ..common import GRID, weights_init
-
-#: Released ``action_at_scale``: Done's logit is multiplied by 0.58 x the target's detection
-#: confidence (here 1 if the target is visible, else 0), the other logits by 1.
-DONE_GATE_SCALE: float = 0.58
+from ..common import DONE_GATE_SCALE, GRID, done_gate, weights_init  # noqa: F401 (re-exported)
 
 
 def indicator(obs: Obs, n_categories: int) -> Tensor:
@@ -58,12 +53,3 @@ class RowMaps(nn.Module):
         y = self.net(rows)
         y = F.relu(y) if self.relu else y
         return y.view(rows.shape[0], rows.shape[1], self.side, self.side)
-
-
-def done_gate(logits: Tensor, obs: Obs, scale: float = DONE_GATE_SCALE) -> Tensor:
-    """Released ``actor_out * action_at``: ``logits (B, 6)`` with Done's logit times
-    ``scale * visible[target]`` (so 0 while the target is not in view), others unchanged."""
-    seen = obs.visible.gather(1, obs.target.view(-1, 1)).float()
-    gate = torch.ones_like(logits)
-    gate[:, DONE] = scale * seen[:, 0]
-    return logits * gate
