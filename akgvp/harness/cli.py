@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
+from ..rl.config import DETECTORS, ENCODER_SCALES
 from ..spec import ExperimentSpec, RunJob, check, expand, with_overrides
 
 DEFAULT_SPECS = ("experiments/main.yaml", "experiments/zeroshot.yaml", "ablations/pretraining.yaml", "ablations/components.yaml")
@@ -17,8 +18,8 @@ def _matrix_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", help="override the spec's world (synthetic | thor | savn)")
     p.add_argument("--weights", help="CLIP RN50 weights (random-init | openai | pretrained | FILE)")
     p.add_argument("--imagenet-weights", help="ImageNet RN50 weights (random-init | IMAGENET1K_V2 | pretrained | FILE)")
-    p.add_argument("--encoder-scale", choices=("auto", "full", "tiny"), help="encoder architecture scale of every run (default: the spec's, i.e. the profile's)")
-    p.add_argument("--detector", choices=("oracle", "none"), help="what fills the detections of the detector-based navigators (RunConfig.detector)")
+    p.add_argument("--encoder-scale", choices=ENCODER_SCALES, help="encoder architecture scale of every run (default: the spec's, i.e. the profile's)")
+    p.add_argument("--detector", choices=DETECTORS, help="what fills the detections of the detector-based navigators (RunConfig.detector)")
     p.add_argument("--seeds", type=int, nargs="+", help="override the spec's seeds")
     p.add_argument("--variant", action="append", help="only this row (repeatable)")
     p.add_argument("--data-root", help="data root (default $AKGVP_DATA or ./data)")

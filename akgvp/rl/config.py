@@ -3,11 +3,18 @@ training, evaluation. Experiment specs (:mod:`akgvp.spec`) expand into these."""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..envs.config import RewardConfig
+
+#: What stands where the papers ran a detector (see ``RunConfig.detector``).
+Detector = Literal["oracle", "none"]
+DETECTORS: tuple[str, ...] = get_args(Detector)
+#: Encoder architecture scales (see ``EncoderConfig.scale``).
+EncoderScale = Literal["auto", "full", "tiny"]
+ENCODER_SCALES: tuple[str, ...] = get_args(EncoderScale)
 
 
 class _Model(BaseModel):
@@ -20,7 +27,7 @@ class EncoderConfig(_Model):
     name: Literal["clip-rn50", "imagenet-rn50"] = Field("clip-rn50", description="Encoder registry name.")
     weights: str = Field("openai", description="Weights tag ('openai', 'IMAGENET1K_V2'), a local file path, or 'random-init' (stamped everywhere).")
     frozen: bool = Field(True, description="Frozen encoder (features read from the store); False trains the trunk in the loop (Table III 'frozen: no').")
-    scale: Literal["auto", "full", "tiny"] = Field("auto", description="Architecture scale: 'full' = the paper's RN50, 'tiny' = the narrow test net; 'auto' = the profile's.")
+    scale: EncoderScale = Field("auto", description="Architecture scale: 'full' = the paper's RN50, 'tiny' = the narrow test net; 'auto' = the profile's.")
 
     def resolved_scale(self, profile: str) -> str:
         """The scale actually used: ``scale``, or the profile's when 'auto'."""
@@ -87,5 +94,5 @@ class RunConfig(_Model):
     navigator: NavigatorConfig = Field(default_factory=NavigatorConfig, description="Navigator.")
     train: TrainConfig = Field(default_factory=TrainConfig, description="Training.")
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Evaluation.")
-    detector: Literal["oracle", "none"] = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action. EmbCLIP and Random never read it.")
+    detector: Detector = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action. EmbCLIP and Random never read it.")
     seed: int = Field(0, description="Seed of everything in this run.")

@@ -15,6 +15,7 @@ import torch
 from ..envs.vec import EnvObs
 from ..policy.base import InputDims, Obs
 from ..scenes.world import World
+from .config import DETECTORS
 
 
 class ObservationBuilder:
@@ -27,8 +28,8 @@ class ObservationBuilder:
 
     def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None,
                  detector: str = "oracle", frames: bool = False):
-        if detector not in ("oracle", "none"):
-            raise ValueError(f"detector must be 'oracle' or 'none', got {detector!r}")
+        if detector not in DETECTORS:
+            raise ValueError(f"detector must be one of {DETECTORS}, got {detector!r}")
         self.world, self.store = world, store
         self.object_features = torch.from_numpy(np.ascontiguousarray(store.object_features, dtype=np.float32))
         d = self.object_features.shape[1]

@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..base import Obs
-from ..common import DONE_GATE_SCALE, GRID, done_gate, weights_init  # noqa: F401 (re-exported)
+from ..common import GRID, weights_init
 
 
 def indicator(obs: Obs, n_categories: int) -> Tensor:

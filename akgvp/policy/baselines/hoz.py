@@ -21,9 +21,10 @@ from ..common import (
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
+    done_gate,
     tile,
 )
-from .detection import RowMaps, detection_rows, done_gate, indicator
+from .detection import RowMaps, detection_rows, indicator
 
 HL_PREFIX = "hl."
 

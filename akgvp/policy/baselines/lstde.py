@@ -22,6 +22,7 @@ from ..common import (
     LSTMActorCritic,
     PointwiseFusion,
     counterfactual,
+    done_gate,
     random_keep,
     tde_logits,
     tde_scale,
@@ -36,7 +37,7 @@ from ..priors import (
     initial_prior_state,
     prior_step,
 )
-from .detection import RowMaps, detection_rows, done_gate
+from .detection import RowMaps, detection_rows
 
 PRIOR_KEYS = ("prior_alpha", "prior_memory", "prior_kappa")
 
