@@ -1,18 +1,20 @@
 #!/usr/bin/env bash
-# Demo-world learning check: AKGVP-Base vs Random for one seed (argument), through the same
-# `akgvp train` / `akgvp evaluate` commands; prints both test-set metric lines.
-#   bash benchmarks/learning_check/run.sh 0 [RUNS_DIR]
+# Demo-world learning check: one navigator config of this folder (default akgvp-base) vs Random
+# for one seed, through the same `akgvp train` / `akgvp evaluate` commands; prints both test-set
+# metric lines.
+#   bash benchmarks/learning_check/run.sh SEED [RUNS_DIR] [CONFIG]    e.g. run.sh 0 runs/lc baseline
 set -euo pipefail
 seed=${1:?seed}
 runs=${2:-runs/learning_check}
+nav=${3:-akgvp-base}
 here=$(dirname "$0")
 mkdir -p "$runs"
 export HF_HUB_OFFLINE=1
-sed "s/^seed: 0/seed: $seed/" "$here/akgvp-base.yaml" > "$runs/akgvp-base-s$seed.yaml"
-sed -e "s/^seed: 0/seed: $seed/" -e "s/name: akgvp-base/name: random/" -e "s/total_steps: 200000/total_steps: 32/" \
-    "$here/akgvp-base.yaml" > "$runs/random-s$seed.yaml"
-for nav in akgvp-base random; do
-  akgvp train "$runs/$nav-s$seed.yaml" --run-dir "$runs/$nav-s$seed" --resume --quiet
-  ckpt=best; [ "$nav" = random ] && ckpt=last
-  echo "$nav seed $seed: $(akgvp evaluate --run-dir "$runs/$nav-s$seed" --checkpoint $ckpt | head -1)"
+sed "s/^seed: 0/seed: $seed/" "$here/$nav.yaml" > "$runs/$nav-s$seed.yaml"
+sed -e "s/^seed: 0/seed: $seed/" -e "s/navigator: {name: [a-z-]*}/navigator: {name: random}/" \
+    -e "s/total_steps: [0-9]*/total_steps: 32/" "$here/$nav.yaml" > "$runs/random-s$seed.yaml"
+for run in "$nav" random; do
+  akgvp train "$runs/$run-s$seed.yaml" --run-dir "$runs/$run-s$seed" --resume --quiet
+  ckpt=best; [ "$run" = random ] && ckpt=last
+  echo "$run seed $seed: $(akgvp evaluate --run-dir "$runs/$run-s$seed" --checkpoint $ckpt | head -1)"
 done
