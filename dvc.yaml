@@ -1,5 +1,5 @@
 # scenes -> episodes -> features (one per encoder) -> graph (one per encoder) -> the four
-# families -> tables. A family's runs are logged to MLflow (mlflow.db); its stage output is the
+# families, each with its table. A family's runs are logged to MLflow (mlflow.db); its stage output is the
 # run summary, so `dvc repro` reruns a family only when its spec or its data changed, and the
 # runner inside skips every run whose digest already FINISHED (a killed repro resumes).
 vars:
@@ -44,40 +44,42 @@ stages:
       - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
     outs:
       - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
+  # A family's stage runs its matrix and then writes its table from the same MLflow database, so
+  # a stage that DVC skips (its spec, data and code unchanged) keeps its committed table: a fresh
+  # clone has no mlflow.db, and a separate tables stage would write skipped families' tables empty.
   family:
     foreach:
-      main: experiments/main.yaml
-      zeroshot: experiments/zeroshot.yaml
-      pretraining: ablations/pretraining.yaml
-      components: ablations/components.yaml
+      main: {spec: experiments/main.yaml, table: tableI-main}
+      zeroshot: {spec: experiments/zeroshot.yaml, table: tableII-zeroshot}
+      pretraining: {spec: ablations/pretraining.yaml, table: tableIII-pretraining}
+      components: {spec: ablations/components.yaml, table: tableIV-components}
     do:
       cmd: >-
-        akgvp run ${item} --profile ${profile} --world ${world} --weights ${weights}
+        akgvp run ${item.spec} --profile ${profile} --world ${world} --weights ${weights}
         --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
         --jobs ${jobs} --die-with-parent --summary reports/runs/${key}.json
+        && akgvp tables ${item.spec} --profile ${profile} --world ${world} --weights ${weights}
+        --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
+        --out reports/tables
       params: [jobs, encoder_scale, detector]
       deps:
-        - ${item}
+        - ${item.spec}
         - experiments/base.yaml
         - data/${world}/${profile}/episodes
         - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}
         - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
+        - akgvp/harness/tables.py
+        - akgvp/harness/paper_tables.json
       outs:
         - reports/runs/${key}.json:
             cache: false
-  tables:
-    cmd: >-
-      akgvp tables --profile ${profile} --world ${world} --weights ${weights}
-      --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
-      --out reports/tables
-    params: [encoder_scale, detector]
-    deps:
-      - reports/runs/main.json
-      - reports/runs/zeroshot.json
-      - reports/runs/pretraining.json
-      - reports/runs/components.json
-      - akgvp/harness/tables.py
-      - akgvp/harness/paper_tables.json
-    outs:
-      - reports/tables:
-          cache: false
+        - reports/tables/${item.table}.md:
+            cache: false
+        - reports/tables/${item.table}.csv:
+            cache: false
+        - reports/tables/${item.table}.tex:
+            cache: false
+        - reports/tables/${item.table}-bars.png:
+            cache: false
+        - reports/tables/${item.table}-curves.png:
+            cache: false
