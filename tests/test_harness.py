@@ -367,3 +367,26 @@ def test_a_run_busy_in_another_process_is_left_alone(setup):
     finally:
         held.close()
     assert execute(WorkItem(jobs[0], run_id, jobs[0].run_dir(runs_root), uri, FAKE))["SR"] == pytest.approx(0.1)
+
+
+def test_git_commit_is_dirty_for_code_changes_but_not_for_pipeline_outputs(tmp_path):
+    import subprocess
+
+    from akgvp.harness.tracking import git_commit
+
+    def git(*a):
+        subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "reports").mkdir()
+    for name in ("code.py", "dvc.lock", "reports/t.md"):
+        (tmp_path / name).write_text("a\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    clean = git_commit(tmp_path)
+    assert len(clean) == 40
+    (tmp_path / "dvc.lock").write_text("b\n")
+    (tmp_path / "reports/t.md").write_text("b\n")
+    assert git_commit(tmp_path) == clean
+    (tmp_path / "code.py").write_text("b\n")
+    assert git_commit(tmp_path) == clean + "+dirty"

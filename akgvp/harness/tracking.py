@@ -36,11 +36,17 @@ def experiment_name(family: str) -> str:
     return f"akgvp-{family}"
 
 
+#: Tracked paths that the pipeline itself rewrites while it runs; changes there are not "dirty".
+PIPELINE_OUTPUTS = ("dvc.lock", "reports")
+
+
 def git_commit(cwd: str | Path = ".") -> str:
-    """``HEAD`` of the project (``+dirty`` when the work tree has changes), or ``"unknown"``."""
+    """``HEAD`` of the project (``+dirty`` when tracked files other than the pipeline's own
+    outputs, :data:`PIPELINE_OUTPUTS`, have changes), or ``"unknown"``."""
+    status = ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(exclude){p}" for p in PIPELINE_OUTPUTS)]
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(status, cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if dirty else "")
