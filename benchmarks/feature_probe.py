@@ -14,12 +14,14 @@ feature stores built (`dvc repro` up to the features stages).
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 from sklearn.linear_model import LogisticRegression
 from sklearn.metrics import roc_auc_score
 
 from akgvp.encoders.store import FeatureStore
+from akgvp.errors import InputError
 from akgvp.paths import world_paths
 from akgvp.profiles import get_profile
 from akgvp.scenes.world import World
@@ -65,4 +67,8 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except InputError as e:  # a missing or malformed store: say which file and field, exit 2
+        print(f"feature_probe: error: {e}", file=sys.stderr)
+        sys.exit(2)

@@ -8,6 +8,7 @@ seed=${1:?seed}
 runs=${2:-runs/learning_check}
 nav=${3:-akgvp-base}
 here=$(dirname "$0")
+[ -f "$here/$nav.yaml" ] || { echo "run.sh: CONFIG: expected one of: $(cd "$here" && ls ./*.yaml | sed 's|./||; s|.yaml||' | tr '\n' ' '), got '$nav'" >&2; exit 2; }
 mkdir -p "$runs"
 export HF_HUB_OFFLINE=1
 sed "s/^seed: 0/seed: $seed/" "$here/$nav.yaml" > "$runs/$nav-s$seed.yaml"
