@@ -1,7 +1,8 @@
 # scenes -> episodes -> features (one per encoder) -> graph (one per encoder) -> the four
-# families, each with its table. A family's runs are logged to MLflow (mlflow.db); its stage output is the
-# run summary, so `dvc repro` reruns a family only when its spec or its data changed, and the
-# runner inside skips every run whose digest already FINISHED (a killed repro resumes).
+# families, each with its table. A family's runs are logged to MLflow (mlflow.db); its stage
+# outputs are the run summary and the table files, so `dvc repro` reruns a family only when its
+# spec, its data or the table code changed, and the runner inside skips every run whose digest
+# already FINISHED (a killed repro resumes).
 vars:
   - params.yaml
 stages:
