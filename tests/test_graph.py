@@ -317,3 +317,87 @@ def test_gcn_node_output_equals_full_output_row():
     adj = normalized_adjacency(torch.rand(3, 4, 4))
     node = torch.tensor([2, 0, 3])
     torch.testing.assert_close(gcn.node_output(x, adj, node), gcn(x, adj)[torch.arange(3), node])
+
+
+# ----------------------------------------------------------------- oracles known by hand (issue 18)
+
+
+def test_eq2_nodes_are_the_mean_of_their_seeing_points_by_hand():
+    """Eq. 2 numerically, not by argmax. Positions x = 0, 0.5, 1.0, 1.5 (one-hot object features):
+    p0 sees the Sink from one view -> f = S; p1 sees Fridge+Sink, then Sink -> f = (F + 2S)/3;
+    p2 sees the Fridge -> f = F; p3 sees nothing (left out of K-means, joins p2's zone).
+    K-means (M = 2) groups {p0, p1} and {p2}: nodes F/6 + 5S/6 and F (p3's zero is not averaged in)."""
+    objects = [SceneObject("Fridge|2|0|0", "Fridge", (2.0, 0.9, 0.0), (0.6, 1.8, 0.6)),
+               SceneObject("Sink|-1|0|0", "Sink", (-1.0, 0.9, 0.0), (0.5, 0.3, 0.4))]
+    vis = [[] for _ in range(64)]
+    vis[0] = [1]
+    vis[16], vis[17] = [0, 1], [1]
+    vis[32 + 4] = [0]
+    scene = scene_from_visibility([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.5, 0.0]], vis, objects)
+    room = continuous_room(scene, onehot_features(), 2, 0.5, seed=0)
+    a = int(room.labels[0])
+    assert room.labels.tolist() == [a, a, 1 - a, 1 - a] and room.clustered.tolist() == [True, True, True, False]
+    want_a, want_b = np.zeros(22), np.zeros(22)
+    want_a[F], want_a[S] = 1 / 6, 5 / 6
+    want_b[F] = 1.0
+    np.testing.assert_allclose(room.nodes[a], want_a, atol=1e-6)
+    np.testing.assert_allclose(room.nodes[1 - a], want_b, atol=1e-6)
+
+
+def four_zone_graphs() -> dict[str, KnowledgeGraph]:
+    """Zones 0..3 in 2-d; edges 0-1 0.9, 1-2 0.8, 0-2 0.3, 0-3 0.95, 3-2 0.2 (diagonal 1)."""
+    e = np.eye(4, dtype=np.float32)
+    for (a, b), w in {(0, 1): 0.9, (1, 2): 0.8, (0, 2): 0.3, (0, 3): 0.95, (3, 2): 0.2}.items():
+        e[a, b] = e[b, a] = w
+    nodes = np.array([[1.0, 0.0], [0.7, 0.7], [0.0, 1.0], [-1.0, 0.0]], dtype=np.float32)
+    return {rt: KnowledgeGraph(rt, nodes, e) for rt in ROOM_TYPES}
+
+
+def test_max_probability_path_by_hand():
+    """From zone 0 to zone 2 the products are: direct 0.3, via 1 0.9 * 0.8 = 0.72, via 3
+    0.95 * 0.2 = 0.19, via 3 and 1 ... <= 0.95 * 0.2: the best path is 0 -> 1 -> 2, so the
+    sub-goal is zone 1, neither the target itself nor the strongest neighbour (zone 3)."""
+    edges = four_zone_graphs()["kitchen"].edges
+    hop = next_hop_table(edges)
+    assert plan(hop, 0, 2) == [0, 1, 2] and path_product(edges, [0, 1, 2]) == pytest.approx(0.72)
+    assert plan(hop, 3, 2) == [3, 0, 1, 2]  # 0.95 * 0.72 = 0.684 beats the direct 0.2
+    ctl = HighLevelController(four_zone_graphs())
+    st = ctl.initial_state(torch.tensor([0]), torch.tensor([[0.0, 1.0]]))  # target ~ zone 2
+    _, _, info = ctl(st, torch.tensor([[0.9, 0.1]]), torch.tensor([True]))  # now in zone 0
+    assert (info["current_zone"].item(), info["subgoal_zone"].item(), info["target_zone"].item()) == (0, 1, 2)
+
+
+def test_controller_f_gra_from_a_hand_normalised_adjacency():
+    """f_gra of the step in test_controller_step_by_hand, with D^-1/2 A D^-1/2 written out:
+    kitchen edges [[1, .5, 0], [.5, 1, .4], [0, .4, 1]] have degrees 1.5, 1.9, 1.4, so row 1 of
+    A_hat (the sub-goal zone) is [.5/sqrt(1.9*1.5), 1/1.9, .4/sqrt(1.9*1.4)]; the adapted nodes
+    are [[.99, .01], [0, 1], [1, 1]]; W = [[1, -1], [.5, 1]], then relu."""
+    ctl = HighLevelController(three_node_graphs(), lambda_init=0.1)
+    with torch.no_grad():
+        ctl.gcn.layers[0].weight.copy_(torch.tensor([[1.0, -1.0], [0.5, 1.0]]))
+    state = ctl.initial_state(torch.tensor([0]), torch.tensor([[0.0, 1.0]]))
+    f_gra, _, info = ctl(state, torch.tensor([[0.9, 0.1]]), torch.tensor([True]))
+    assert info["subgoal_zone"].item() == 1
+    row = np.array([0.5 / np.sqrt(1.9 * 1.5), 1 / 1.9, 0.4 / np.sqrt(1.9 * 1.4)])
+    x = row @ np.array([[0.99, 0.01], [0.0, 1.0], [1.0, 1.0]])  # (0.538468, 0.774534)
+    want = np.maximum(np.array([[1.0, -1.0], [0.5, 1.0]]) @ x, 0.0)  # (0, 1.043768)
+    np.testing.assert_allclose(f_gra[0].detach().numpy(), want, rtol=1e-5, atol=1e-6)
+    assert want[0] == 0.0 and want[1] == pytest.approx(1.043768, abs=1e-5)
+
+
+def test_alignment_needs_kuhn_munkres_not_greedy_on_a_2x2_case():
+    """Reference zones at 0 and 60 degrees, the new room's at 20 and -40 degrees (unit 2-d vectors).
+    Cosines: r0-n0 cos20 = .940, r0-n1 cos40 = .766, r1-n0 cos40 = .766, r1-n1 cos100 = -.174.
+    Greedy (r0 takes its best, n0) sums .766; the optimal one-to-one matching r0-n1, r1-n0 sums
+    1.532, so perm = [1, 0]; row-wise argmax would even give [0, 0]."""
+    def unit(deg):
+        return [np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))]
+
+    ref = np.array([unit(0), unit(60)], dtype=np.float32)
+    new = np.array([unit(20), unit(-40)], dtype=np.float32)
+    np.testing.assert_array_equal(match(ref, new), [1, 0])
+    edges_new = np.array([[1.0, 0.2], [0.2, 0.6]], dtype=np.float32)
+    nodes, edges, perms = merge([(ref, np.array([[0.8, 0.2], [0.2, 1.0]], np.float32)), (new, edges_new)])
+    np.testing.assert_array_equal(perms[1], [1, 0])
+    np.testing.assert_allclose(nodes, (ref + new[[1, 0]]) / 2, atol=1e-6)
+    np.testing.assert_allclose(edges, [[0.7, 0.2], [0.2, 1.0]], atol=1e-6)  # ([.8,.2;.2,1] + [.6,.2;.2,1]) / 2
