@@ -438,3 +438,31 @@ def toy_table(seeds=(0, 1, 2), chunks: int = 10) -> str:
 
 if __name__ == "__main__":
     print(toy_table())
+
+
+@pytest.mark.parametrize("name", ["baseline", "embclip", "hoz", "lstde", "akgvp-released", "akgvp-base"])
+def test_recurrent_state_is_reset_exactly_where_an_episode_starts(name):
+    """Row 2 starts a new episode at the second step: its output must equal a fresh first step
+    on the same observation (the old memory is gone); the other rows must still use theirs
+    (else the check above would be vacuous)."""
+    from test_rl_toys import toy_graphs
+
+    torch.manual_seed(0)
+    if name == "akgvp-base":  # the graph controller's zone state is reset too
+        nav = create_navigator(name, DIMS, SMALL, graphs=toy_graphs(DIMS.obj_dim)).eval()
+    else:
+        nav = make_nav(name).eval()
+    with torch.no_grad():
+        first = nav(make_obs(5), None)
+        nxt = make_obs(5, seed=1, start=False)
+        nxt.episode_start[2] = True
+        out = nav(nxt, first.state)
+        fresh = nav(nxt.index(torch.tensor([2])), None)
+        nxt_started = make_obs(5, seed=1, start=True)
+        all_fresh = nav(nxt_started, None)
+    torch.testing.assert_close(out.logits[2], fresh.logits[0])
+    torch.testing.assert_close(out.value[2], fresh.value[0])
+    for k, v in out.state.items():
+        torch.testing.assert_close(v[2], fresh.state[k][0], msg=f"state {k}")
+    kept = [0, 1, 3, 4]
+    assert not torch.allclose(out.logits[kept], all_fresh.logits[kept]), "the other rows ignore their memory"
