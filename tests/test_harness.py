@@ -390,3 +390,72 @@ def test_git_commit_is_dirty_for_code_changes_but_not_for_pipeline_outputs(tmp_p
     assert git_commit(tmp_path) == clean
     (tmp_path / "code.py").write_text("b\n")
     assert git_commit(tmp_path) == clean + "+dirty"
+
+
+# ----------------------------------------------------------------- oracles (issue 18 item 10)
+
+
+def two_checkpoint_train(cfg, run_dir, log=None, resume=True):
+    """Writes distinct best.json and last.json (different content), as a real run whose best
+    validation was not its last one does."""
+    ck = Path(run_dir) / "checkpoints"
+    atomic_write_json(ck / "best.json", {"which": "best", "steps": 20})
+    atomic_write_json(ck / "last.json", {"which": "last", "steps": 40})
+    if log:
+        log({"val_SR": 0.5}, 20)
+        log({"val_SR": 0.1}, 40)
+    return TrainResult(ck / "best.json", ck / "last.json", 40, [])
+
+
+def which_checkpoint_evaluate(checkpoint, cfg, out_dir, record=None):
+    """The SR says which checkpoint was evaluated: 0.9 for best, 0.1 for anything else."""
+    which = json.loads(Path(checkpoint).read_text())["which"]
+    return EvalResult({"SR": 0.9 if which == "best" else 0.1, "SPL": 0.0, "DTS": 1.0}, None)
+
+
+def test_the_runner_evaluates_and_logs_the_best_checkpoint_not_the_last(setup):
+    jobs, uri, runs_root = setup
+    out = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline",
+                   backend=Backend(two_checkpoint_train, which_checkpoint_evaluate), show_progress=False)
+    assert out[0].status == "finished"
+    t = Tracking(uri)
+    run = t.client.get_run(out[0].run_id)
+    assert run.data.metrics["SR"] == pytest.approx(0.9)  # the best-on-val checkpoint was evaluated
+    assert [a.path for a in t.client.list_artifacts(out[0].run_id, "checkpoint")] == ["checkpoint/best.json"]
+
+
+class Calls:
+    n = 0
+
+
+def first_two_good_train(cfg, run_dir, log=None, resume=True):
+    """The first two trials of a study reach val SR 1.0 at every report; every later one 0.0.
+    MedianPruner(n_startup_trials=2) must then stop trial 2 onwards at their first report."""
+    good = Calls.n < 2
+    Calls.n += 1
+    for steps in (10, 20, 30, 40):
+        if log:
+            log({"val_SR": 1.0 if good else 0.0, "train_reward": 0.0}, steps)
+    ck = Path(run_dir) / "ck.json"
+    atomic_write_json(ck, {"steps": 40, "good": good})
+    return TrainResult(ck, ck, 40, [])
+
+
+def test_sweep_prunes_a_trial_that_falls_below_the_median(setup, tmp_path: Path):
+    import optuna
+
+    from akgvp.harness.sweep import sweep
+    from akgvp.spec import load_spec
+
+    _, uri, runs_root = setup
+    (tmp_path / "sweep.yaml").write_text(SPEC + SWEEP)
+    Calls.n = 0
+    study = sweep(load_spec(tmp_path / "sweep.yaml"), tmp_path / "sweep.yaml", 4,
+                  storage=f"sqlite:///{tmp_path / 'optuna.db'}", tracking_uri=uri, runs_root=runs_root,
+                  backend=Backend(first_two_good_train, sweep_evaluate))
+    states = [t.state for t in study.trials]
+    assert states == [optuna.trial.TrialState.COMPLETE] * 2 + [optuna.trial.TrialState.PRUNED] * 2
+    assert [max(t.intermediate_values) for t in study.trials[2:]] == [10, 10]  # stopped at the first report
+    runs = {r.data.tags["akgvp.optuna_trial"]: r for r in all_runs(uri, "main-sweep")}
+    assert [runs[str(i)].info.status for i in range(4)] == ["FINISHED", "FINISHED", "KILLED", "KILLED"]
+    assert runs["2"].data.tags["akgvp.pruned"] == "true" and "akgvp.pruned" not in runs["0"].data.tags
