@@ -15,6 +15,7 @@ from akgvp.envs.env import ObjectNavEnv
 from akgvp.envs.episodes import Episode, load_episodes, sample_episodes, write_episodes
 from akgvp.envs.vec import VecObjectNav
 from akgvp.errors import InputError
+from akgvp.scenes.contract import SceneObject
 from akgvp.scenes.world import World
 
 MOVE, LEFT, RIGHT, DOWN, UP, DONE = range(6)
@@ -135,3 +136,56 @@ def test_episode_files_round_trip_and_reject_bad_input(tmp_path, world):
     f.write_text(json.dumps(data))
     with pytest.raises(InputError, match="shortest"):
         load_episodes(f, {scene.name: scene})
+
+
+# ------------------------------------------------------- zero-shot: a held-out category present (issue 18)
+
+LAPTOP = CATEGORY_INDEX["Laptop"]
+
+
+def heldout_toy(name: str = "FloorPlan1", room_type: str = "kitchen"):
+    """The toy scene plus a held-out Laptop at x = -0.5 m, seen from the x = 0 column facing -x."""
+    from test_graph_toys import scene_from_visibility
+
+    base = toy_scene(name)
+    ip, flat = np.asarray(base.visible_indptr), np.asarray(base.visible_objects)
+    vis = [flat[ip[s]:ip[s + 1]].tolist() for s in range(base.n_states)]
+    objects = [*base.objects, SceneObject("Laptop|-0.5|0.8|0.5", "Laptop", (-0.5, 0.8, 0.5), (0.3, 0.1, 0.3))]
+    for s in range(base.n_states):
+        if np.asarray(base.positions)[s // 16, 0] == 0.0 and (s // 2) % 8 == 6:
+            vis[s].append(2)
+    return scene_from_visibility(base.positions, vis, objects, name=name, room_type=room_type)
+
+
+def test_zero_shot_training_never_targets_a_held_out_category_that_is_present():
+    world = World([heldout_toy()])
+    assert world.scenes[0].categories_present[LAPTOP]
+
+    def targets(kind):
+        env = VecObjectNav(world, 64, seed=0, train_targets=kind)
+        env.reset()
+        out = []
+        for _ in range(3):  # new episodes start after Done
+            o, _, _, _ = env.step(np.full(64, DONE))
+            out += o.target.tolist()
+        return set(out)
+
+    assert LAPTOP in targets("all")  # the held-out category is a possible target at all...
+    assert targets("seen") == {FRIDGE, CATEGORY_INDEX["Sink"]}  # ...but never in zero-shot training
+
+
+def test_zeroshot_test_list_targets_only_held_out_categories(tmp_path, capsys):
+    from akgvp.cli import main
+    from akgvp.constants import room_type_of
+    from akgvp.paths import world_paths
+    from akgvp.profiles import get_profile
+    from akgvp.scenes.contract import write_scene
+
+    paths = world_paths("synthetic", "tiny", tmp_path)
+    for name in get_profile("tiny").all_scenes():
+        write_scene(paths.scene(name), heldout_toy(name, room_type_of(name)))
+    assert main(["episodes", "build", "--profile", "tiny", "--data-root", str(tmp_path)]) == 0
+    zs = load_episodes(paths.episodes / "zeroshot-test.json")
+    test = load_episodes(paths.episodes / "test.json")
+    assert len(zs) == 4 * 8 and {e.target for e in zs} == {"Laptop"}  # the only held-out one present
+    assert {e.target for e in test} == {"Fridge", "Sink", "Laptop"}  # the full list draws from all three

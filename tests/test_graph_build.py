@@ -57,9 +57,15 @@ def test_graph_build_cli_writes_all_graphs_and_pictures(toy_world, tmp_path, cap
         assert kg.manifest["scenes"] == ["FloorPlan1", "FloorPlan2"] and kg.manifest["epsilon"] == 0.5
         assert kg.manifest["encoder"] == TAG and kg.manifest["weights_stamp"]
         np.testing.assert_allclose(kg.edges, kg.edges.T, atol=1e-6)
-        if sub:
-            freq = np.asarray(kg.manifest["zone_category_frequency"])
-            assert not freq[:, CATEGORY_INDEX["Laptop"]].any() and kg.manifest["held_out"]
+        # held-out categories where they are placed (ROOM_OBJECTS): Laptop in bedrooms, LightSwitch
+        # in bathrooms; seen by the full graphs, invisible to the zero-shot ones
+        for rt, cat in (("bedroom", "Laptop"), ("bathroom", "LightSwitch")):
+            freq = np.asarray(graphs[rt].manifest["zone_category_frequency"])[:, CATEGORY_INDEX[cat]]
+            assert (not freq.any()) if sub else freq.any(), (sub, kind, rt, cat)
+            if kind == "discrete":  # 22-d presence nodes
+                present = graphs[rt].nodes[:, CATEGORY_INDEX[cat]]
+                assert (not present.any()) if sub else present.any(), (sub, rt, cat)
+        assert bool(kg.manifest["held_out"]) == bool(sub)
     assert sorted(p.name for p in figs.iterdir()) == sorted(
         [f"zones-{rt}.png" for rt in ROOM_TYPES] + [f"graph-{k}-{rt}.png" for k in ("continuous", "discrete") for rt in ROOM_TYPES])
     ctl = HighLevelController(load_graphs(paths.graphs(TAG)))
