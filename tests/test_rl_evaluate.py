@@ -7,8 +7,10 @@ import pytest
 import torch
 from test_rl_toys import toy_setup
 
+from akgvp.constants import CATEGORY_INDEX
 from akgvp.envs.episodes import sample_episodes
 from akgvp.policy import create_navigator
+from akgvp.policy.base import Navigator, NavOutput
 from akgvp.rl.config import EvalConfig
 from akgvp.rl.evaluate import metrics_of, run_episodes
 
@@ -44,7 +46,7 @@ def test_same_seed_same_numbers_any_batch(setup):
     b, _ = _run(setup, batch=4)
     c, _ = _run(setup, batch=7)
     assert a == b
-    assert [r["actions"] for r in a] == [r["actions"] for r in c]  # per-episode noise: batch-free
+    assert a == c  # per-episode noise: batch-free, every column (L, L*, final_distance, ...)
     d, _ = _run(setup, seed=1, batch=4)
     assert [r["actions"] for r in a] != [r["actions"] for r in d]
 
@@ -70,3 +72,69 @@ def test_metrics_of_rows(setup):
     assert m["SR"] == pytest.approx(np.mean([r["success"] for r in rows]))
     spl = [r["success"] * r["L*"] / max(r["L"], r["L*"]) for r in rows]
     assert m["SPL"] == pytest.approx(np.mean(spl))
+
+
+# ------------------------------------------------- a scripted navigator on a toy world (issue 18 item 7)
+
+MOVE, LEFT, RIGHT, DONE = 0, 1, 2, 5
+
+
+class ScriptedNav(Navigator):
+    """Plays a fixed action script (the last action repeats), whatever it sees: the evaluator's
+    rows must then be exactly what the toy world says the script does."""
+
+    name = "scripted-test"
+
+    def __init__(self, script: list[int]):
+        super().__init__()
+        self.script = torch.tensor(script)
+        self.dummy = torch.nn.Parameter(torch.zeros(()))
+
+    def initial_state(self, obs):
+        return {"t": torch.zeros(obs.batch_size, dtype=torch.long)}
+
+    def step(self, obs, state):
+        a = self.script[state["t"].clamp_max(len(self.script) - 1)]
+        logits = torch.nn.functional.one_hot(a, 6).float() * 1e4  # beats any Gumbel noise
+        return NavOutput(logits, torch.zeros(obs.batch_size), {"t": state["t"] + 1})
+
+
+def test_scripted_navigator_rows_and_metrics_by_hand():
+    """Toy kitchen (3 x 2 positions, 0.5 m grid): the Fridge (x = 1.5 m) is seen from x = 1.0 m facing
+    +x. Start = state 4 = (0, 0) facing +x: L* = MoveAhead, MoveAhead, Done = 3 actions.
+    - [M, M, Done]: success, L = 3, SPL = 1, final distance 0.5 m (DTS 0).
+    - [M, M, M, M, Done]: the last two moves hit the wall: success, L = 5, SPL = 3/5.
+    - [Left ...]: never Done: L = the step limit, 7 in the kitchen and 11 in the living room,
+      final distance 1.5 m (DTS 0.5), SPL 0.
+    Over the four: SR 1/2, SPL (1 + .6) / 4 = .4, DTS (0 + 0 + .5 + .5) / 4 = .25."""
+    import dataclasses
+
+    from test_rl_toys import ArrayStore
+    from toys import toy_scene
+
+    from akgvp.envs.episodes import Episode
+    from akgvp.rl.sensors import ObservationBuilder
+    from akgvp.scenes.world import World
+
+    kitchen = toy_scene("FloorPlan1")
+    living = dataclasses.replace(toy_scene("FloorPlan201"), room_type="living_room")
+    world = World([kitchen, living])
+    assert kitchen.distances[4, CATEGORY_INDEX["Fridge"]] == 2  # the world agrees with the hand count
+    builder = ObservationBuilder(world, ArrayStore(world))
+    ec = EvalConfig(max_steps=7, max_steps_living_room=11, batch=2)
+    cases = [([MOVE, MOVE, DONE], "FloorPlan1", (True, 3, 0.5)),
+             ([MOVE, MOVE, MOVE, MOVE, DONE], "FloorPlan1", (True, 5, 0.5)),
+             ([LEFT], "FloorPlan1", (False, 7, 1.5)),
+             ([LEFT], "FloorPlan201", (False, 11, 1.5))]
+    rows = []
+    for script, scene, (success, length, dist) in cases:
+        eps = [Episode(scene, "Fridge", 4, 2), Episode(scene, "Fridge", 4, 2)]  # twice: slots agree
+        got, _ = run_episodes(ScriptedNav(script), world, builder, eps, ec, seed=0)
+        for r in got:
+            assert (r["success"], r["L"], r["L*"], r["shortest_moves"]) == (success, length, 3, 2), (script, scene, r)
+            assert r["final_distance"] == pytest.approx(dist)
+            assert r["actions"].split() == [str(a) for a in (script + script[-1:] * length)[:length]]
+        rows.append(got[0])
+    m = metrics_of(rows)
+    assert m["SR"] == pytest.approx(0.5) and m["SPL"] == pytest.approx(0.4) and m["DTS"] == pytest.approx(0.25)
+    assert m["episodes"] == 4
