@@ -376,6 +376,7 @@ def train_curve(name: str, chunks: int, seed: int = 0) -> list[float]:
     return curve
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["baseline", "embclip", "hoz", "lstde", "akgvp-released"])
 def test_navigator_learns_on_a_toy_world(name):
     curve = train_curve(name, 6)

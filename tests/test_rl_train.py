@@ -76,8 +76,12 @@ def test_resume_ends_where_an_uninterrupted_run_ends(data_root, tmp_path):
 
     with pytest.raises(Kill):
         train(cfg, tmp_path / "killed", log=kill_after_two)
-    assert load_checkpoint(tmp_path / "killed/checkpoints/last.pt")["counters"]["steps"] < cfg.train.total_steps
-    resumed = train(cfg, tmp_path / "killed", resume=True)
+    assert load_checkpoint(tmp_path / "killed/checkpoints/last.pt")["counters"]["steps"] == 192 < cfg.train.total_steps
+    logged = []
+    resumed = train(cfg, tmp_path / "killed", resume=True, log=lambda point, steps: logged.append(steps))
+    # every chunk reseeds from (seed, worker, chunk), so a resume that retrained from step 0 would
+    # end bit-identical too: only the chunks it ran show that it started at last.pt's step
+    assert logged == [288, 320]
     a, b = load_checkpoint(full.last_checkpoint), load_checkpoint(resumed.last_checkpoint)
     assert a["counters"] == b["counters"] and a["counters"]["steps"] == full.steps >= 320
     assert _same_state(a["model"], b["model"])
@@ -142,6 +146,7 @@ def test_cli_config_errors_name_file_and_field(tmp_path, capsys):
     assert "line" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_reward_rises_on_a_toy_scene():
     """A short training on one small toy room whose image features show the visible goals
     (as an aligned encoder would): the success rate of training episodes rises."""
@@ -178,3 +183,55 @@ def test_unfrozen_encoder_trains_in_the_loop_and_evaluates(data_root, tmp_path):
     a = evaluate(res.best_checkpoint, cfg, tmp_path / "e1").metrics
     b = evaluate(res.best_checkpoint, cfg, tmp_path / "e2").metrics
     assert a == b
+
+
+def test_best_checkpoint_holds_the_weights_of_the_best_validation(data_root, tmp_path, monkeypatch):
+    """Validation is scripted (SR, SPL at 96, 192, 288, 320 steps: (.25, .1), (.75, .2), (.75, .3),
+    (.5, .9)): best.pt must be the weights saved at 288 (SR tie with 192 broken by SPL), not the
+    last ones (320), not the first maximum (192)."""
+    import akgvp.rl.train as train_mod
+
+    scripted = iter([(0.25, 0.1), (0.75, 0.2), (0.75, 0.3), (0.5, 0.9)])
+
+    def fake_validate(model, cfg, val):
+        sr, spl = next(scripted)
+        return {"SR": sr, "SPL": spl, "DTS": 1.0}
+
+    monkeypatch.setattr(train_mod, "_validate", fake_validate)
+    weights = {}
+
+    def keep_last(point, steps):  # last.pt is written before log() runs
+        weights[steps] = load_checkpoint(tmp_path / "run/checkpoints/last.pt")["model"]
+
+    res = train(_cfg(data_root, val_every=96), tmp_path / "run", log=keep_last)
+    assert sorted(weights) == [96, 192, 288, 320]
+    assert not _same_state(weights[288], weights[320]) and not _same_state(weights[192], weights[288])
+    best = load_checkpoint(res.best_checkpoint)
+    assert best["counters"]["steps"] == 288
+    assert _same_state(best["model"], weights[288])
+    assert (best["extra"]["best_sr"], best["extra"]["best_spl"]) == (0.75, 0.3)
+    assert [p["val_SR"] for p in res.curves] == [0.25, 0.75, 0.75, 0.5]
+
+
+@pytest.mark.slow
+def test_two_workers_share_the_step_counter_and_the_model(data_root, tmp_path):
+    """workers: 2 through the public train(): every update adds rollout x envs = 32 steps to the
+    shared counter (under its lock), so the run ends at updates x 32 steps, at or past each chunk's
+    target by less than one update per worker; every update of either worker steps the shared
+    Adam once, so its step count equals the updates summed over both workers."""
+    cfg = _cfg(data_root, workers=2, total_steps=384, checkpoint_every=128, val_every=384)
+    logged = []
+    res = train(cfg, tmp_path / "run", log=lambda point, steps: logged.append(steps))
+    n = cfg.train.rollout * cfg.train.envs_per_worker
+    ck = load_checkpoint(res.last_checkpoint)
+    c = ck["counters"]
+    assert c["steps"] == res.steps == c["updates"] * n
+    assert cfg.train.total_steps <= res.steps < cfg.train.total_steps + 2 * n
+    start = 0
+    for steps in logged:  # each chunk reaches its target, overshooting by less than 2 updates
+        target = min((start // 128 + 1) * 128, cfg.train.total_steps)
+        assert target <= steps < target + 2 * n, logged
+        start = steps
+    adam_steps = max(int(st["step"]) for st in ck["optimizer"]["state"].values())
+    # Hogwild: two workers may race on the shared step tensor's increment (rare): allow one loss
+    assert c["updates"] - 1 <= adam_steps <= c["updates"], (adam_steps, c)
