@@ -43,14 +43,18 @@ variants:
 
 def fake_train(cfg, run_dir, log=None, resume=True):
     """Counts steps in chunks of checkpoint_every with a resumable JSON checkpoint; logs curves.
-    ``FAKE_SLEEP`` seconds per chunk; a file ``fail-once`` in the run dir fails it once midway."""
+    With ``FAKE_GATE`` set, after its first chunk it writes ``at-gate`` in the run dir and waits
+    until the file ``FAKE_GATE`` exists (an event, not a sleep: a test kills it there); a file
+    ``fail-once`` in the run dir fails it once midway."""
     run_dir = Path(run_dir)
     ck = run_dir / "checkpoints" / "last.json"
     steps = json.loads(ck.read_text())["steps"] if resume and ck.is_file() else 0
     with open(run_dir / "calls.log", "a") as f:
         f.write(f"{os.getpid()} start {steps}\n")
     while steps < cfg.train.total_steps:
-        time.sleep(float(os.environ.get("FAKE_SLEEP", "0")))
+        if steps and os.environ.get("FAKE_GATE"):
+            (run_dir / "at-gate").touch()
+            assert wait_for(Path(os.environ["FAKE_GATE"]).exists, 120), "gate never opened"
         steps += cfg.train.checkpoint_every
         atomic_write_json(ck, {"steps": steps})
         point = {"train_reward": steps / 100 + cfg.seed}
@@ -149,6 +153,16 @@ def test_a_failed_run_is_resumed_in_the_same_mlflow_run(setup):
     assert starts == ["0", "20"]  # continued from its checkpoint, not restarted
 
 
+def wait_for(condition, timeout: float, poll: float = 0.05) -> bool:
+    """Poll ``condition()`` until it holds (True) or ``timeout`` seconds pass (False)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(poll)
+    return True
+
+
 KILL_SCRIPT = """
 import sys
 sys.path.insert(0, {here!r})
@@ -175,18 +189,14 @@ def test_kill_9_midway_then_rerun_no_duplicate_no_loss(setup, tmp_path: Path):
     (tmp_path / "spec.yaml").write_text(SPEC.replace("seeds: [0, 1]", "seeds: [0]"))
     _, jobs = check(tmp_path / "spec.yaml")
     script = KILL_SCRIPT.format(here=str(HERE), spec=str(tmp_path / "spec.yaml"), runs=str(runs_root), uri=uri)
-    env = {**os.environ, "FAKE_SLEEP": "1.5"}  # long enough that a loaded CPU still kills mid-run
+    env = {**os.environ, "FAKE_GATE": str(tmp_path / "never")}  # both workers stop after chunk 1
     proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env=env, start_new_session=True)
-    deadline = time.time() + 90
-    progress = lambda: list(runs_root.glob("*/*/*/progress.json"))  # noqa: E731
-    while time.time() < deadline and len(progress()) < 2:
-        time.sleep(0.2)
-    assert len(progress()) >= 2, "workers never started"
+    at_gate = lambda: len(list(runs_root.glob("*/*/*/at-gate"))) == 2  # noqa: E731
+    assert wait_for(at_gate, 120), "workers never reached the middle of their runs"
     os.kill(proc.pid, signal.SIGKILL)  # the runner itself, as kill -9 of `dvc repro`'s child would
     proc.wait(10)
     workers = {int(line.split()[0]) for f in runs_root.glob("*/*/*/calls.log") for line in f.read_text().splitlines()}
-    time.sleep(1.0)
-    assert not any(_alive(p) for p in workers), "workers outlived the killed runner"
+    assert wait_for(lambda: not any(_alive(p) for p in workers), 30), "workers outlived the killed runner"
     interrupted = {r.info.run_id for r in all_runs(uri) if r.info.status == "RUNNING"}
     assert interrupted, "nothing was running when killed"
 

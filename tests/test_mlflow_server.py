@@ -23,43 +23,65 @@ from test_harness import FAKE, SPEC  # noqa: E402  (the train/evaluate test doub
 
 
 def free_port() -> int:
+    """A port the kernel just handed out (bind to 0); another process may still take it before
+    the server binds it, which :func:`start_server` detects and retries on a new port."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is not None:
+        return
+    os.killpg(proc.pid, signal.SIGTERM)  # the server's PID leads its own process group
+    try:
+        proc.wait(20)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+
+
+def _ready(url: str) -> bool:
+    try:
+        with urllib.request.urlopen(f"{url}/health", timeout=2) as r:
+            return r.status == 200
+    except OSError:
+        return False
+
+
+def start_server(tmp_path: Path, tries: int = 3, timeout: float = 90) -> tuple[subprocess.Popen, str]:
+    """Start ``mlflow server`` on a free loopback port; returns once /health answers 200 (polled,
+    no fixed sleep). A server that exits before it is ready (e.g. its port was taken meanwhile)
+    is retried on a new port, up to ``tries`` times."""
+    mlflow = Path(sys.executable).with_name("mlflow")
+    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
+    logs = []
+    for attempt in range(tries):
+        port = free_port()
+        cmd = [str(mlflow), "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
+               "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}",
+               "--artifacts-destination", str(tmp_path / "artifacts")]
+        log_path = tmp_path / f"server-{attempt}.log"
+        with open(log_path, "wb") as log:
+            proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path, start_new_session=True)
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + timeout
+        while proc.poll() is None and time.monotonic() < deadline and not _ready(url):
+            time.sleep(0.2)
+        if proc.poll() is None and _ready(url):
+            return proc, url
+        _stop(proc)
+        logs.append(log_path.read_text()[-2000:])
+    pytest.fail(f"mlflow server not ready after {tries} tries:\n" + "\n---\n".join(logs))
+
+
 @pytest.fixture
 def server(tmp_path: Path):
-    port = free_port()
-    mlflow = Path(sys.executable).with_name("mlflow")
-    cmd = [str(mlflow), "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
-           "--backend-store-uri", f"sqlite:///{tmp_path / 'server.db'}",
-           "--artifacts-destination", str(tmp_path / "artifacts")]
-    env = {**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
-    log = open(tmp_path / "server.log", "wb")  # noqa: SIM115
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tmp_path, start_new_session=True)
-    url = f"http://127.0.0.1:{port}"
+    proc, url = start_server(tmp_path)
     try:
-        deadline = time.time() + 90
-        while time.time() < deadline:
-            assert proc.poll() is None, (tmp_path / "server.log").read_text()[-2000:]
-            try:
-                with urllib.request.urlopen(f"{url}/health", timeout=2) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                time.sleep(0.5)
-        else:
-            pytest.fail("mlflow server not ready in 90 s:\n" + (tmp_path / "server.log").read_text()[-2000:])
         yield url, tmp_path
     finally:
-        os.killpg(proc.pid, signal.SIGTERM)  # the server's PID leads its own process group
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(10)
-        log.close()
+        _stop(proc)
 
 
 @pytest.mark.slow
