@@ -215,18 +215,20 @@ def test_best_checkpoint_holds_the_weights_of_the_best_validation(data_root, tmp
 
 @pytest.mark.slow
 def test_two_workers_share_the_step_counter_and_the_model(data_root, tmp_path):
-    """workers: 2 through the public train(): every update adds rollout x envs = 32 steps to the
-    shared counter (under its lock), so the run ends at updates x 32 steps, at or past each chunk's
-    target by less than one update per worker; every update of either worker steps the shared
-    Adam once, so its step count equals the updates summed over both workers."""
+    """workers: 2 through the CLI (`akgvp train`): every update adds rollout x envs = 32 steps to
+    the shared counter (under its lock), so the run ends at updates x 32 steps, at or past each
+    chunk's target by less than one update per worker; every update of either worker steps the
+    shared Adam once, so its step count equals the updates summed over both workers."""
     cfg = _cfg(data_root, workers=2, total_steps=384, checkpoint_every=128, val_every=384)
-    logged = []
-    res = train(cfg, tmp_path / "run", log=lambda point, steps: logged.append(steps))
+    cfg_file = tmp_path / "run.yaml"
+    cfg_file.write_text(json.dumps(cfg.model_dump(mode="json")))
+    assert main(["train", str(cfg_file), "--run-dir", str(tmp_path / "run"), "--quiet"]) == 0
+    logged = [int(p["steps"]) for p in json.loads((tmp_path / "run/curves.json").read_text())]
     n = cfg.train.rollout * cfg.train.envs_per_worker
-    ck = load_checkpoint(res.last_checkpoint)
+    ck = load_checkpoint(tmp_path / "run/checkpoints/last.pt")
     c = ck["counters"]
-    assert c["steps"] == res.steps == c["updates"] * n
-    assert cfg.train.total_steps <= res.steps < cfg.train.total_steps + 2 * n
+    assert c["steps"] == logged[-1] == c["updates"] * n
+    assert cfg.train.total_steps <= c["steps"] < cfg.train.total_steps + 2 * n
     start = 0
     for steps in logged:  # each chunk reaches its target, overshooting by less than 2 updates
         target = min((start // 128 + 1) * 128, cfg.train.total_steps)
