@@ -163,9 +163,10 @@ def test_cli_build_and_verify(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "x.pt" in err
 
 
-def test_bf16_build_over_an_fp32_partial_build_restarts(tmp_path, world, encoder):
+def test_bf16_build_over_an_fp32_partial_build_restarts(tmp_path, encoder):
     """A partial fp32 build must not be continued in bf16 (one file would mix two compute modes):
-    the bf16 build starts from row 0 and ends byte-identical to a clean bf16 build."""
+    the bf16 build starts from row 0 and ends byte-identical to a clean bf16 build (one scene)."""
+    world = make_world(tmp_path / "scenes", names=NAMES[:1])
     build_store(world, encoder, tmp_path / "clean", batch=16, compute="bf16")
     calls = []
 
@@ -179,7 +180,7 @@ def test_bf16_build_over_an_fp32_partial_build_restarts(tmp_path, world, encoder
     assert json.loads((tmp_path / "cut/FloorPlan1" / PROGRESS).read_text())["done"] == 48
     rows = []
     status = build_store(world, encoder, tmp_path / "cut", batch=16, compute="bf16", on_batch=lambda n, r: rows.append((n, r)))
-    assert status == {"FloorPlan1": "built", "FloorPlan2": "built"}
+    assert status == {"FloorPlan1": "built"}
     assert rows[0] == ("FloorPlan1", 16)  # restarted at row 0, not at the 48 fp32 rows
     assert json.loads((tmp_path / "cut/FloorPlan1" / MANIFEST).read_text())["compute"] == "bf16"
-    assert store_bytes(tmp_path / "cut") == store_bytes(tmp_path / "clean")
+    assert store_bytes(tmp_path / "cut", NAMES[:1]) == store_bytes(tmp_path / "clean", NAMES[:1])

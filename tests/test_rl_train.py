@@ -217,9 +217,10 @@ def test_best_checkpoint_holds_the_weights_of_the_best_validation(data_root, tmp
 def test_two_workers_share_the_step_counter_and_the_model(data_root, tmp_path):
     """workers: 2 through the CLI (`akgvp train`): every update adds rollout x envs = 32 steps to
     the shared counter (under its lock), so the run ends at updates x 32 steps, at or past each
-    chunk's target by less than one update per worker; every update of either worker steps the
+    chunk's target by at most one update of the other worker (a worker starts an update only
+    while the count it last saw is below the target); every update of either worker steps the
     shared Adam once, so its step count equals the updates summed over both workers."""
-    cfg = _cfg(data_root, workers=2, total_steps=384, checkpoint_every=128, val_every=384)
+    cfg = _cfg(data_root, workers=2, total_steps=320, checkpoint_every=128, val_every=320)
     cfg_file = tmp_path / "run.yaml"
     cfg_file.write_text(json.dumps(cfg.model_dump(mode="json")))
     assert main(["train", str(cfg_file), "--run-dir", str(tmp_path / "run"), "--quiet"]) == 0
@@ -228,11 +229,11 @@ def test_two_workers_share_the_step_counter_and_the_model(data_root, tmp_path):
     ck = load_checkpoint(tmp_path / "run/checkpoints/last.pt")
     c = ck["counters"]
     assert c["steps"] == logged[-1] == c["updates"] * n
-    assert cfg.train.total_steps <= c["steps"] < cfg.train.total_steps + 2 * n
+    assert cfg.train.total_steps <= c["steps"] <= cfg.train.total_steps + n
     start = 0
-    for steps in logged:  # each chunk reaches its target, overshooting by less than 2 updates
+    for steps in logged:  # each chunk reaches its target, overshooting by at most one update
         target = min((start // 128 + 1) * 128, cfg.train.total_steps)
-        assert target <= steps < target + 2 * n, logged
+        assert target <= steps <= target + n, logged
         start = steps
     adam_steps = max(int(st["step"]) for st in ck["optimizer"]["state"].values())
     # Hogwild: two workers may race on the shared step tensor's increment (rare): allow one loss
