@@ -73,15 +73,21 @@ class Interrupt(Exception):
     pass
 
 
-def test_resume_after_interruption_is_identical(tmp_path, world, encoder):
-    build_store(world, encoder, tmp_path / "full", batch=16)
+def crash_after(n: int):
+    """An ``on_batch`` callback that raises :class:`Interrupt` at its n-th call."""
     calls = []
 
-    def crash_after_3(name, rows):
+    def on_batch(name, rows):
         calls.append((name, rows))
-        if len(calls) == 3:
+        if len(calls) == n:
             raise Interrupt
 
+    return on_batch
+
+
+def test_resume_after_interruption_is_identical(tmp_path, world, encoder):
+    build_store(world, encoder, tmp_path / "full", batch=16)
+    crash_after_3 = crash_after(3)
     with pytest.raises(Interrupt):
         build_store(world, encoder, tmp_path / "cut", batch=16, on_batch=crash_after_3, checkpoint_s=0)
     cut = tmp_path / "cut" / "FloorPlan1"
@@ -168,15 +174,8 @@ def test_bf16_build_over_an_fp32_partial_build_restarts(tmp_path, encoder):
     the bf16 build starts from row 0 and ends byte-identical to a clean bf16 build (one scene)."""
     world = make_world(tmp_path / "scenes", names=NAMES[:1])
     build_store(world, encoder, tmp_path / "clean", batch=16, compute="bf16")
-    calls = []
-
-    def crash_after_3(name, rows):
-        calls.append((name, rows))
-        if len(calls) == 3:
-            raise Interrupt
-
     with pytest.raises(Interrupt):
-        build_store(world, encoder, tmp_path / "cut", batch=16, compute="fp32", on_batch=crash_after_3, checkpoint_s=0)
+        build_store(world, encoder, tmp_path / "cut", batch=16, compute="fp32", on_batch=crash_after(3), checkpoint_s=0)
     assert json.loads((tmp_path / "cut/FloorPlan1" / PROGRESS).read_text())["done"] == 48
     rows = []
     status = build_store(world, encoder, tmp_path / "cut", batch=16, compute="bf16", on_batch=lambda n, r: rows.append((n, r)))
