@@ -18,6 +18,8 @@ CATEGORY_INDEX: dict[str, int] = {c: i for i, c in enumerate(CATEGORIES)}
 
 #: Categories held out from training in the zero-shot experiment (Table II).
 ZERO_SHOT_HELD_OUT: tuple[str, ...] = ("Bowl", "DeskLamp", "Laptop", "LightSwitch", "Plate", "StoveBurner")
+#: The 16 categories the zero-shot family trains and selects checkpoints on.
+ZERO_SHOT_SEEN: tuple[str, ...] = tuple(c for c in CATEGORIES if c not in ZERO_SHOT_HELD_OUT)
 
 #: Room types and their iTHOR FloorPlan number offsets (FloorPlan1-30 are kitchens, ...).
 ROOM_TYPES: tuple[str, ...] = ("kitchen", "living_room", "bedroom", "bathroom")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..constants import ZERO_SHOT_HELD_OUT
+from ..constants import ZERO_SHOT_HELD_OUT, ZERO_SHOT_SEEN
 from ..paths import world_paths
 from ..profiles import get_profile
 from ..scenes.world import World
@@ -12,7 +12,7 @@ from .episodes import SPLIT_FILES, sample_episodes, write_episodes
 def register(sub) -> None:
     p = sub.add_parser("episodes", help="fixed evaluation episode lists")
     es = p.add_subparsers(dest="episodes_command", metavar="EPISODES_COMMAND", required=True)
-    b = es.add_parser("build", help="write val.json, test.json and zeroshot-test.json")
+    b = es.add_parser("build", help="write val.json, test.json, zeroshot-test.json and val-seen.json")
     b.add_argument("--profile", default="demo")
     b.add_argument("--world", default="synthetic")
     b.add_argument("--data-root", default=None)
@@ -27,6 +27,7 @@ def build(args) -> int:
         "val": (profile.scenes("val"), profile.val_episodes_per_type, None),
         "test": (profile.scenes("test"), profile.test_episodes_per_type, None),
         "zeroshot-test": (profile.scenes("test"), profile.test_episodes_per_type, ZERO_SHOT_HELD_OUT),
+        "val-seen": (profile.scenes("val"), profile.val_episodes_per_type, ZERO_SHOT_SEEN),
     }
     for split, (names, n, cats) in plan.items():
         world = World.open(paths.scenes, names)

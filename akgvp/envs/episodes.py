@@ -20,7 +20,10 @@ from ..scenes.contract import Scene
 from ..scenes.grid import split_state
 from ..seeding import rng
 
-SPLIT_FILES = {"val": "val.json", "test": "test.json", "zeroshot-test": "zeroshot-test.json"}
+#: ``val-seen``: val episodes whose targets are the 16 seen categories only, the zero-shot
+#: family's model selection (the 6 held-out categories must not steer which checkpoint is kept).
+SPLIT_FILES = {"val": "val.json", "test": "test.json", "zeroshot-test": "zeroshot-test.json",
+               "val-seen": "val-seen.json"}
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..constants import CATEGORIES, CATEGORY_INDEX, DONE, ROOM_TYPES, ZERO_SHOT_HELD_OUT
+from ..constants import CATEGORIES, CATEGORY_INDEX, DONE, ROOM_TYPES, ZERO_SHOT_SEEN
 from ..scenes.world import World
 from ..seeding import rng
 from .config import RewardConfig
@@ -119,7 +119,7 @@ class VecObjectNav:
         self.table = _EpisodeTable(world, episodes) if episodes is not None else None
         self.next_episode = 0
         if self.table is None:
-            cats = CATEGORIES if train_targets == "all" else tuple(c for c in CATEGORIES if c not in ZERO_SHOT_HELD_OUT)
+            cats = CATEGORIES if train_targets == "all" else ZERO_SHOT_SEEN
             self.sampler = _TrainSampler(world, cats)
         z = np.zeros(n_envs, dtype=np.int64)
         self.obs = EnvObs(z.copy(), z.copy(), z.copy(), z.copy(), z - 1, np.ones(n_envs, bool), np.ones(n_envs, bool), z.copy())

@@ -48,7 +48,7 @@ def trial_config(base: RunConfig, values: dict) -> RunConfig:
     data = base.model_dump(mode="json")
     for path, v in values.items():
         data = deep_merge(data, nested(path, v))
-    data = deep_merge(data, {"eval": {"episodes": "val"}})
+    data = deep_merge(data, {"eval": {"episodes": "val-seen" if base.train.zero_shot else "val"}})
     return RunConfig.model_validate(data)
 
 

@@ -38,7 +38,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Dirichlet, kl_divergence
 
-from ..constants import CATEGORIES, ROOM_TYPES
+from ..constants import CATEGORIES, CATEGORY_INDEX, ROOM_TYPES
 from ..errors import InputError
 from ..io import atomic_dir, atomic_write_json
 
@@ -83,10 +83,11 @@ class CooccurrencePriors:
         return torch.as_tensor(np.asarray(self.alpha, dtype=np.float32))
 
 
-def build_priors(world, scene_names: list[str] | None = None) -> CooccurrencePriors:
+def build_priors(world, scene_names: list[str] | None = None, hidden: tuple[str, ...] = ()) -> CooccurrencePriors:
     """Priors of every room type from ``world``'s scenes (default: all; pass the training split).
 
-    A room type with no scene gets the uninformative ``alpha = 1`` off the diagonal.
+    A room type with no scene gets the uninformative ``alpha = 1`` off the diagonal. ``hidden``
+    categories (zero-shot training) are counted as never seen: their rows and columns stay 1.
     """
     names = scene_names if scene_names is not None else world.names
     unknown = sorted(set(names) - set(world.names))
@@ -95,13 +96,15 @@ def build_priors(world, scene_names: list[str] | None = None) -> CooccurrencePri
     by_type: dict[str, list[np.ndarray]] = {rt: [] for rt in ROOM_TYPES}
     for scene in world.scenes:
         if scene.name in names:
-            by_type[scene.room_type].append(scene.category_visible)
+            seen = np.array(scene.category_visible, dtype=bool, copy=True)
+            seen[:, [CATEGORY_INDEX[c] for c in hidden]] = False
+            by_type[scene.room_type].append(seen)
     empty = np.ones((len(CATEGORIES), len(CATEGORIES)), dtype=np.float32)
     np.fill_diagonal(empty, 0.0)
     alpha = np.stack([cooccurrence_alpha(m) if m else empty for m in by_type.values()])
     manifest = {"kind": "lstde-cooccurrence-prior", "room_types": list(ROOM_TYPES),
                 "categories": list(CATEGORIES), "scenes": sorted(names),
-                "count": "states seeing both categories, +1; zero diagonal"}
+                "count": "states seeing both categories, +1; zero diagonal", "hidden": list(hidden)}
     return CooccurrencePriors(alpha, manifest)
 
 

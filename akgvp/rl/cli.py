@@ -112,7 +112,7 @@ def register(subparsers) -> None:
     e = subparsers.add_parser("evaluate", help="evaluate a trained run on a fixed episode list")
     e.add_argument("--run-dir", required=True, help="a trained run folder")
     e.add_argument("--checkpoint", default="best", help="best | last | PATH (default best-on-val)")
-    e.add_argument("--episodes", choices=("test", "val", "zeroshot-test"), default=None, help="episode list (default: the run's eval.episodes)")
+    e.add_argument("--episodes", choices=("test", "val", "zeroshot-test", "val-seen"), default=None, help="episode list (default: the run's eval.episodes)")
     e.add_argument("--greedy", action="store_true", help="argmax actions instead of sampling")
     e.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
     e.add_argument("--record", default=None, help="comma-separated episode indices to record to <out>/episodes.rrd (Rerun)")

@@ -68,14 +68,14 @@ class TrainConfig(_Model):
     checkpoint_every: int = Field(25_000, ge=1, description="Write an atomic checkpoint every this many steps.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward/backward on CPU.")
     threads: int = Field(1, ge=1, description="torch intra-op threads per worker (and for validation/evaluation); 1 avoids OpenMP spin contention when workers share cores.")
-    zero_shot: bool = Field(False, description="Remove the 6 held-out categories from training targets (Table II).")
+    zero_shot: bool = Field(False, description="Remove the 6 held-out categories from every training-time input: targets, graphs, detector reports, view features, priors, and model selection (val-seen) (Table II).")
     rewards: RewardConfig = Field(default_factory=RewardConfig, description="Reward settings.")
 
 
 class EvalConfig(_Model):
     """Evaluation on the fixed episode lists."""
 
-    episodes: Literal["test", "val", "zeroshot-test"] = Field("test", description="Which fixed episode list.")
+    episodes: Literal["test", "val", "zeroshot-test", "val-seen"] = Field("test", description="Which fixed episode list (val-seen: val episodes of the 16 seen categories, the zero-shot family's model selection).")
     max_steps: int = Field(100, ge=1, description="Episode limit at evaluation.")
     max_steps_living_room: int = Field(200, ge=1, description="Episode limit in living rooms.")
     greedy: bool = Field(False, description="argmax actions instead of sampling (the released code samples).")

@@ -8,6 +8,13 @@ artifacts as ``create_navigator`` context: ``graphs=`` (per-room knowledge graph
 ``zero_shot=`` (the 6 held-out categories are removed from training; the zero-shot graphs of
 ``graphs/<tag>/zeroshot`` are used).
 A navigator that needs none of them ignores them.
+
+Zero-shot (``train.zero_shot``, Table II): the 6 held-out categories are absent from every
+training-time input and from model selection — the training targets (the sampler), the graphs
+(``zeroshot/``), the detector's report ``Obs.visible`` and the current view's eq.-1 feature
+(both built with the held-out columns masked, :func:`held_out`), the co-occurrence priors, and
+the validation episodes (``val-seen``: seen targets only, opened with the same masking). At
+test time (``zeroshot-test``, ``test``) everything is available, as in the paper.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from ..constants import ZERO_SHOT_HELD_OUT
 from ..envs.episodes import SPLIT_FILES, Episode, load_episodes
 from ..errors import InputError
 from ..paths import WorldPaths, world_paths
@@ -41,14 +49,26 @@ def run_paths(cfg: RunConfig) -> WorldPaths:
     return world_paths(cfg.world, cfg.profile, cfg.data_root)
 
 
-def open_builder(cfg: RunConfig, world: World) -> ObservationBuilder:
-    """Feature store + current-view graph features of ``world``."""
+def held_out(cfg: RunConfig) -> tuple[str, ...]:
+    """Categories hidden from the run's training-time inputs: the 6 zero-shot ones, or none."""
+    return ZERO_SHOT_HELD_OUT if cfg.train.zero_shot else ()
+
+
+def validation_split(cfg: RunConfig) -> str:
+    """The episode list that selects checkpoints: ``val-seen`` for zero-shot, else ``val``."""
+    return "val-seen" if cfg.train.zero_shot else "val"
+
+
+def open_builder(cfg: RunConfig, world: World, hidden: tuple[str, ...] = ()) -> ObservationBuilder:
+    """Feature store + current-view graph features of ``world``; the ``hidden`` categories are
+    never reported by the detector nor mixed into the eq.-1 view feature."""
     from ..encoders.store import FeatureStore
-    from ..graph.observe import view_features
+    from ..graph.observe import masked_detector, view_features
 
     store = FeatureStore.open(run_paths(cfg).features(encoder_tag(cfg)), world)
-    return ObservationBuilder(world, store, view_features(world, store.object_features), cfg.detector,
-                              frames=not cfg.encoder.frozen)
+    detector = masked_detector(hidden) if hidden else None
+    return ObservationBuilder(world, store, view_features(world, store.object_features, detector), cfg.detector,
+                              frames=not cfg.encoder.frozen, hidden=hidden)
 
 
 @dataclass
@@ -85,7 +105,8 @@ def navigator_context(cfg: RunConfig, train_world: World) -> dict:
     """The artifacts navigators may use (see the module docstring)."""
     from ..policy.priors import build_priors
 
-    ctx: dict = {"train_world": train_world, "priors": build_priors(train_world), "zero_shot": cfg.train.zero_shot}
+    priors = build_priors(train_world, hidden=held_out(cfg))
+    ctx: dict = {"train_world": train_world, "priors": priors, "zero_shot": cfg.train.zero_shot}
     gdir = run_paths(cfg).graphs(encoder_tag(cfg))
     if cfg.train.zero_shot:
         gdir = gdir / "zeroshot"
@@ -101,16 +122,18 @@ def open_training(cfg: RunConfig) -> TrainingContext:
     """Open the training split of the run's world with everything a navigator needs."""
     paths = run_paths(cfg)
     world = World.open(paths.scenes, get_profile(cfg.profile).scenes("train"))
-    return TrainingContext(cfg, world, open_builder(cfg, world), navigator_context(cfg, world))
+    return TrainingContext(cfg, world, open_builder(cfg, world, held_out(cfg)), navigator_context(cfg, world))
 
 
 def open_episodes(cfg: RunConfig, split: str) -> tuple[list[Episode], World, ObservationBuilder]:
-    """The fixed episode list ``split`` (val | test | zeroshot-test), its world and builder."""
+    """The fixed episode list ``split`` (val | val-seen | test | zeroshot-test), its world and
+    builder. ``val-seen`` is model selection, so a zero-shot run's builder hides the held-out
+    categories there too; every other list sees everything."""
     paths = run_paths(cfg)
     episodes = load_episodes(Path(paths.episodes) / SPLIT_FILES[split])
     names = list(dict.fromkeys(e.scene for e in episodes))
     world = World.open(paths.scenes, names)
-    return episodes, world, open_builder(cfg, world)
+    return episodes, world, open_builder(cfg, world, held_out(cfg) if split == "val-seen" else ())
 
 
 def count_parameters(model: torch.nn.Module) -> int:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..constants import CATEGORY_INDEX
 from ..envs.vec import EnvObs
 from ..policy.base import InputDims, Obs
 from ..scenes.world import World
@@ -27,7 +28,7 @@ class ObservationBuilder:
     """
 
     def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None,
-                 detector: str = "oracle", frames: bool = False):
+                 detector: str = "oracle", frames: bool = False, hidden: tuple[str, ...] = ()):
         if detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {detector!r}")
         self.world, self.store = world, store
@@ -45,9 +46,12 @@ class ObservationBuilder:
         self.frames = frames
         self.view_feature = torch.from_numpy(np.ascontiguousarray(vf, dtype=np.float32))
         self.view_has_object = torch.from_numpy(np.asarray(has, dtype=bool))
-        visible = np.asarray(world.category_visible, dtype=bool)
+        visible = np.array(world.category_visible, dtype=bool, copy=True)  # masked below; the env reads the world's
         #: ``(G, 22)`` what the detector reports per global state: ground truth, or nothing.
         self.visible = torch.from_numpy(visible if detector == "oracle" else np.zeros_like(visible))
+        #: ``hidden``: categories the detector never reports (zero-shot training; the caller
+        #: builds ``view_features`` with the same categories masked).
+        self.visible[:, [CATEGORY_INDEX[c] for c in hidden]] = False
 
     @property
     def dims(self) -> InputDims:

@@ -1,7 +1,8 @@
 """``train()``: A3C training of one run with validation, best-on-val selection and resume.
 
 Layout of a run folder: ``config.json`` (the RunConfig), ``checkpoints/last.pt`` (every chunk),
-``checkpoints/best.pt`` (best validation SR, ties broken by SPL; never chosen on test),
+``checkpoints/best.pt`` (best validation SR, ties broken by SPL; never chosen on test; a
+zero-shot run validates on ``val-seen``, seen targets only),
 ``curves.json`` (one point per chunk: train reward/SR, and val SR/SPL where validated).
 
 Work proceeds in chunks of ``train.checkpoint_every`` env steps (see :mod:`akgvp.rl.a3c`). After
@@ -28,7 +29,7 @@ from ..seeding import seed_everything
 from .a3c import Learner, SharedAdam, torch_threads, worker_main
 from .checkpoint import load_checkpoint, save_checkpoint, set_rng_states
 from .config import RunConfig
-from .context import open_episodes, open_training
+from .context import open_episodes, open_training, validation_split
 from .evaluate import metrics_of, run_episodes
 
 LAST = Path("checkpoints") / "last.pt"
@@ -125,7 +126,7 @@ def _curve_point(prog: _Progress, stats: dict) -> dict:
 
 def _validate(model, cfg: RunConfig, val) -> dict[str, float]:
     episodes, world, builder = val
-    ec = cfg.eval.model_copy(update={"episodes": "val"})
+    ec = cfg.eval.model_copy(update={"episodes": validation_split(cfg)})
     rows, _ = run_episodes(model, world, builder, episodes, ec, seed=cfg.seed, bf16=cfg.eval.bf16)
     return metrics_of(rows)
 
@@ -151,7 +152,7 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
     shared.train()
     optimizer = SharedAdam(shared.parameters(), lr=cfg.train.lr)
     prog = _restore(run_dir / LAST, shared, optimizer) if resume and (run_dir / LAST).is_file() else _Progress()
-    val = open_episodes(cfg, "val")
+    val = open_episodes(cfg, validation_split(cfg))
     tc = cfg.train
     pool = None
     if tc.workers > 1:

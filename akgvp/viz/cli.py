@@ -14,7 +14,7 @@ if TYPE_CHECKING:  # rerun, matplotlib and torch load only when a command runs
     from .compare import EpisodeGroup
     from .runs import Run
 
-SPLITS = ("test", "val", "zeroshot-test")
+SPLITS = ("test", "val", "zeroshot-test", "val-seen")
 
 
 def _unique_labels(runs: list[Run]) -> list[Run]:
