@@ -129,7 +129,6 @@ def test_controller_step_by_hand():
     adj = normalized_adjacency(ctl.edges[0])
     expected = torch.relu(adj @ state["nodes"][0] @ ctl.gcn.layers[0].weight.T)[1]
     torch.testing.assert_close(f_gra[0], expected)
-    assert 0 < info["kappa"].item() < 1
     _, state2, info2 = ctl(state, torch.zeros(1, 2), torch.tensor([False]))  # nothing seen
     assert info2["current_zone"].item() == 0 and torch.equal(state2["nodes"], state["nodes"])
 
@@ -222,18 +221,6 @@ def test_batch_rows_are_independent():
         torch.testing.assert_close(one[0], full[b])
         torch.testing.assert_close(st["nodes"][0], state["nodes"][b])
         assert info1["subgoal_zone"].item() == info["subgoal_zone"][b].item()
-
-
-def test_kappa_zero_at_start_grows_with_adaptation():
-    ctl = HighLevelController(three_node_graphs(), lambda_init=0.2)
-    state = ctl.initial_state(torch.tensor([0]), torch.tensor([[1.0, 0.0]]))
-    _, state, info = ctl(state, torch.zeros(1, 2), torch.tensor([False]))
-    assert info["kappa"].item() == 0.0
-    ks = []
-    for _ in range(3):
-        _, state, info = ctl(state, torch.tensor([[0.9, -0.5]]), torch.tensor([True]))
-        ks.append(info["kappa"].item())
-    assert 0 < ks[0] < ks[1] < ks[2] < 1
 
 
 def test_zones_of_a_room_follow_the_objects():

@@ -329,6 +329,9 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
         assert t.client.get_metric_history(o.run_id, "val_SR")
         assert {a.path for a in t.client.list_artifacts(o.run_id)} >= {"checkpoint", "eval"}
     assert out[1].job.cfg.train.zero_shot and out[1].job.cfg.eval.episodes == "zeroshot-test"
+    ci = t.client.get_run(out[0].run_id)  # AKGVP (CI): the per-step TDE scale is logged
+    assert -0.001 <= ci.data.metrics["tde_scale_mean"] <= 0.8 and ci.data.metrics["tde_steps"] > 0
+    assert {a.path for a in t.client.list_artifacts(out[0].run_id, "eval")} >= {"eval/tde_scale.json", "eval/tde_scale.png"}
     again = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
     assert [o.action for o in again] == ["skip"] * 4
 

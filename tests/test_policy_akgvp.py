@@ -7,8 +7,9 @@ import dataclasses
 import pytest
 import torch
 from test_rl_toys import toy_setup
+from torch.distributions import Dirichlet, kl_divergence
 
-from akgvp.constants import DONE
+from akgvp.constants import CATEGORIES, CATEGORY_INDEX, DONE, ROOM_TYPES
 from akgvp.envs.vec import VecObjectNav
 from akgvp.policy import create_navigator, navigator_names
 from akgvp.policy.akgvp import MissingArtifact
@@ -89,10 +90,10 @@ def test_ci_with_zero_scale_equals_base(setup):
     builder, graphs, obs = setup
     base = _nav("akgvp-base", builder, graphs)
     ci = _nav("akgvp-ci", builder, graphs, fixed_scale=0.0)
-    ci.load_state_dict(base.state_dict())
+    ci.load_state_dict(base.state_dict(), strict=False)  # CI has the prior buffer on top
     assert torch.equal(_out(base, obs, None), _out(ci, obs, None))
     ci_s = _nav("akgvp-ci", builder, graphs, fixed_scale=0.5)
-    ci_s.load_state_dict(base.state_dict())
+    ci_s.load_state_dict(base.state_dict(), strict=False)
     assert not torch.allclose(_out(base, obs, None), _out(ci_s, obs, None))
 
 
@@ -103,7 +104,8 @@ def test_ci_logits_are_the_total_direct_effect(setup):
     f_gra, _, _ = ci._high_level(obs, state)
     maps = ci._maps(obs, f_gra)
     fact = ci._decide(maps, state)[0]
-    cf = ci._decide({k: (torch.zeros_like(v) if k in ("img", "gra") else v) for k, v in maps.items()}, state)[0]
+    # the counterfactual removes the observation (f_img) and keeps the experience (f_gra, h, c)
+    cf = ci._decide({k: (torch.zeros_like(v) if k == "img" else v) for k, v in maps.items()}, state)[0]
     torch.testing.assert_close(_out(ci, obs, state), done_gate(1.3 * fact - 0.3 * cf, obs))
 
 
@@ -121,22 +123,84 @@ def test_done_gate_follows_the_detector(setup):
     torch.testing.assert_close(a[:, :DONE], b[:, :DONE])
 
 
-def test_ci_kappa_scale_uses_the_controller(setup):
+def _two_goal_view(obs, rows):
+    """``obs`` with ``rows`` seeing Fridge and Sink (a new view: L-sTDE updates its prior) and
+    the other rows seeing nothing."""
+    visible = torch.zeros_like(obs.visible)
+    visible[rows, CATEGORY_INDEX["Fridge"]] = visible[rows, CATEGORY_INDEX["Sink"]] = True
+    return dataclasses.replace(obs, visible=visible)
+
+
+def _priors():
+    c = len(CATEGORIES)
+    return torch.ones(len(ROOM_TYPES), c, c) - torch.eye(c)  # small counts: a view surprises
+
+
+def test_ci_kappa_is_lstde_dirichlet_surprise_with_tau(setup):
     builder, graphs, obs = setup
-    ci = _nav("akgvp-ci", builder, graphs, tau=0.0)
+    tau, update = 0.2, 0.15  # a small update keeps kappa off tanh's saturation (the default 5 saturates it)
+    ci = _nav("akgvp-ci", builder, graphs, tau=tau, update_scale=update)
+    ci.priors.copy_(_priors())
+    view = _two_goal_view(obs, [0, 2])
     with torch.no_grad():
-        out = ci(obs, None)
-    assert torch.allclose(out.info["tde_scale"], out.info["kappa"].clamp(-0.001, 0.8))
+        out = ci(view, None)
+        again = ci(dataclasses.replace(view, episode_start=torch.zeros_like(view.episode_start)), out.state)
+    alpha = _priors()[obs.room_type]
+    seen = view.visible.float()
+    eye = torch.eye(22)
+    kl = kl_divergence(Dirichlet(alpha + update * seen[:, None, :] + eye), Dirichlet(alpha + eye)).sum(-1)
+    kappa = torch.where(seen.sum(1) > 1, torch.tanh(kl.abs()), torch.zeros(len(seen)))
+    assert 0.3 < kappa.max() < 0.9
+    torch.testing.assert_close(out.info["kappa"], kappa)
+    torch.testing.assert_close(out.info["tde_scale"], (kappa - tau).clamp(-0.001, 0.8))
+    assert (out.info["tde_scale"][[0, 2]] > 0).all() and (out.info["tde_scale"][[1, 3, 4, 5]] == -0.001).all()
+    # the same view again is not new: kappa decays by 0.8 (released observation_memory_update)
+    torch.testing.assert_close(again.info["kappa"], 0.8 * kappa)
+    torch.testing.assert_close(again.info["tde_scale"], (0.8 * kappa - tau).clamp(-0.001, 0.8))
+
+
+def test_ci_logits_differ_from_base_where_s_positive(setup):
+    builder, graphs, obs = setup
+    base = _nav("akgvp-base", builder, graphs)
+    ci = _nav("akgvp-ci", builder, graphs, tau=0.2, counterfactual="ones")
+    ci.load_state_dict(base.state_dict(), strict=False)
+    ci.priors.copy_(_priors())
+    view = _two_goal_view(obs, [0, 2])
+    with torch.no_grad():
+        b, c = base(view, None), ci(view, None)
+    s = c.info["tde_scale"]
+    pos = s > 0
+    assert pos.any() and not pos.all()
+    diff = (b.logits - c.logits).abs().amax(1)
+    # where s = -0.001 CI is Base up to 0.1 % of (fact - counterfact); where s > 0 it is not
+    assert (diff[pos] > 10 * diff[~pos].max()).all()
+
+
+def test_ci_recurrent_state_follows_the_factual_pass(setup):
+    builder, graphs, obs = setup
+    base = _nav("akgvp-base", builder, graphs)
+    ci = _nav("akgvp-ci", builder, graphs, fixed_scale=0.5, counterfactual="ones")
+    ci.load_state_dict(base.state_dict(), strict=False)
+    with torch.no_grad():
+        b, c = base(obs, None), ci(obs, None)
+        b2, c2 = base(obs, b.state), ci(obs, c.state)
+    assert not torch.equal(b.logits, c.logits)  # the counterfactual acted
+    for k in ("h", "c"):
+        assert torch.equal(b.state[k], c.state[k]) and torch.equal(b2.state[k], c2.state[k])
+    torch.testing.assert_close(b2.value, c2.value)
 
 
 def test_ci_training_zeroes_the_observation_inputs(setup):
     builder, graphs, obs = setup
     ci = _nav("akgvp-ci", builder, graphs, train_zero_p=1.0).train()
     state = ci.initial_state(obs)
-    changed = dataclasses.replace(obs, **PERTURB["img"](obs), **PERTURB["gra"](obs))
+    changed = dataclasses.replace(obs, **PERTURB["img"](obs))
     assert torch.equal(ci(obs, state).logits, ci(changed, state).logits)
     ci_keep = _nav("akgvp-ci", builder, graphs, train_zero_p=0.0).train()
     assert not torch.equal(ci_keep(obs, state).logits, ci_keep(changed, state).logits)
+    # the experience (f_gra) is never zeroed
+    gra = dataclasses.replace(obs, **PERTURB["gra"](obs))
+    assert not torch.equal(ci(obs, state).logits, ci(gra, state).logits)
 
 
 def test_tiny_maps(setup):

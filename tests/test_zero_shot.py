@@ -4,6 +4,7 @@ category (a Bowl beside the Fridge and alone in one view), so each check can fai
 
 from __future__ import annotations
 
+import json
 import numpy as np
 import pytest
 import torch
@@ -152,3 +153,12 @@ def test_zero_shot_run_trains_and_validates_on_seen(root, tmp_path, monkeypatch)
     result = rl_train.train(_cfg(root, True), tmp_path / "run")
     assert result.steps >= 64 and any("val_SR" in p for p in result.curves)
     assert opened == ["val-seen"]
+    # evaluation of the CI navigator records its per-step TDE scale (metrics + histogram files)
+    from akgvp.rl.evaluate import evaluate
+
+    ev = evaluate(result.best_checkpoint, _cfg(root, True).model_copy(update={"eval": _cfg(root, True).eval.model_copy(update={"episodes": "zeroshot-test"})}), tmp_path / "eval")
+    steps = sum(r["L"] for r in ev.rows)
+    assert len(ev.tde_scale) == steps == ev.metrics["tde_steps"]
+    assert ev.metrics["tde_scale_mean"] == pytest.approx(float(ev.tde_scale.astype(np.float64).mean()))
+    hist = json.loads((tmp_path / "eval" / "tde_scale.json").read_text())
+    assert sum(hist["counts"]) == steps and (tmp_path / "eval" / "tde_scale.png").stat().st_size > 0

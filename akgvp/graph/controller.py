@@ -50,7 +50,9 @@ class HighLevelController(nn.Module):
     - eq. 4 moves node Z_C by lambda (trainable, ``lambda_init``, HOZ: 0.005).
     - ``Z_S = next_hop[Z_C, Z_T]`` on the max-product path (Z_S = Z_T when Z_C = Z_T).
     - ``f_gra`` = GCN(adapted nodes, fixed edges) at Z_S.
-    - ``kappa = tanh(kappa_scale * mean_m ||v_m - v_m^0|| / ||v_m^0||)`` in [0, 1).
+
+    (AKGVP-CI's kappa is L-sTDE's Dirichlet surprise, :class:`akgvp.policy.akgvp.AKGVPCI`; the
+    controller does not compute one.)
 
     The ``nodes`` state keeps its autograd history so lambda is trained through the steps of a
     rollout; detach the state between rollouts like any recurrent state.
@@ -61,7 +63,7 @@ class HighLevelController(nn.Module):
     normalise_costs = False
 
     def __init__(self, graphs: Mapping[str, KnowledgeGraph], *, lambda_init: float = 0.005,
-                 gcn_layers: int = 1, kappa_scale: float = 1.0):
+                 gcn_layers: int = 1):
         super().__init__()
         nodes, edges = stack_graphs(graphs)
         hops = np.stack([next_hop_table(e, self.normalise_costs) for e in edges])
@@ -72,7 +74,6 @@ class HighLevelController(nn.Module):
         self.register_buffer("next_hop", torch.from_numpy(hops))
         self.adapt = GraphAdaptation(lambda_init)
         self.gcn = GCN(nodes.shape[-1], gcn_layers)
-        self.kappa_scale = float(kappa_scale)
 
     @property
     def n_zones(self) -> int:
@@ -100,22 +101,16 @@ class HighLevelController(nn.Module):
         zt = self.target_zone(nodes0, target_feature.to(nodes0.device))
         return {"nodes": nodes0.clone(), "room_type": rt, "target_zone": zt, "current_zone": zt.clone()}
 
-    def kappa(self, nodes: Tensor, nodes0: Tensor) -> Tensor:
-        """``(B,)`` in [0, 1): how far adaptation moved the nodes (mean relative L2 shift, tanh)."""
-        shift = (nodes - nodes0).norm(dim=-1) / nodes0.norm(dim=-1).clamp_min(1e-6)
-        return torch.tanh(self.kappa_scale * shift.mean(-1))
-
     def forward(self, state: State, observed: Tensor, has_object: Tensor) -> tuple[Tensor, State, dict[str, Tensor]]:
         """One step: ``observed (B, D)`` f_(x_t,z_t), ``has_object (B,)`` bool ->
         ``f_gra (B, D)``, the new state, info ``current_zone, subgoal_zone, target_zone (B,)``
-        long and ``kappa (B,)``."""
+        long."""
         nodes, rt, zt = state["nodes"], state["room_type"], state["target_zone"]
         has = has_object.bool()
         zc = torch.where(has, self.nearest_zone(nodes, observed), state["current_zone"])
         nodes = self.adapt(nodes, zc, observed.to(nodes.dtype), has)
         zs = self.next_hop[rt, zc, zt]
         f_gra = self.gcn.node_output(nodes, self.adj_hat[rt].to(nodes.dtype), zs)
-        kappa = self.kappa(nodes.detach(), self.nodes0[rt])
         new_state = {"nodes": nodes, "room_type": rt, "target_zone": zt, "current_zone": zc}
-        info = {"current_zone": zc, "subgoal_zone": zs, "target_zone": zt, "kappa": kappa}
+        info = {"current_zone": zc, "subgoal_zone": zs, "target_zone": zt}
         return f_gra, new_state, info

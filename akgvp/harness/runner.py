@@ -65,6 +65,8 @@ def run_one(cfg: RunConfig, run_dir: str | Path, tracking: RunTracker, backend: 
     tracking.log_artifact(result.best_checkpoint, "checkpoint")
     if ev.csv is not None:
         tracking.log_artifact(ev.csv, "eval")
+    for extra in getattr(ev, "artifacts", []):  # e.g. the TDE-scale histogram of CI navigators
+        tracking.log_artifact(extra, "eval")
     for rrd in sorted((run_dir / "eval").glob("**/*.rrd")):
         tracking.log_artifact(rrd, "rerun")
     return metrics

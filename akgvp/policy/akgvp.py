@@ -1,4 +1,4 @@
-"""AKGVP-Base and AKGVP-CI (paper III-C; L-sTDE's causal inference for CI).
+"""AKGVP-Base and AKGVP-CI (paper III-C; L-sTDE's causal inference for CI, docs/navigators.md).
 
 The low-level controller takes the concatenation of f_img, f_obj, f_gra and f_act (paper III-C).
 The exact fusion follows the released code (see :mod:`akgvp.policy.common`): every input becomes
@@ -36,6 +36,9 @@ from .common import (
     tde_scale,
     tile,
 )
+from .priors import MEMORY, UPDATE_SCALE, initial_prior_state, prior_step, resolve_priors
+
+PRIOR_KEYS = ("prior_alpha", "prior_memory", "prior_kappa")
 
 HL_PREFIX = "hl."
 
@@ -59,12 +62,15 @@ class AKGVPOptions(NavigatorOptions):
 
 
 class AKGVPCIOptions(AKGVPOptions):
-    """AKGVP-CI: Base + L-sTDE's total direct effect at inference."""
+    """AKGVP-CI: Base + L-sTDE's total direct effect at inference (values of L-sTDE's README /
+    parser; see docs/navigators.md, "AKGVP-CI")."""
 
-    counterfactual: Literal["zeros", "ones", "random"] = Field("zeros", description="Counterfactual replacement of the observation-derived inputs (L-sTDE --TDE_mode; README uses zero).")
-    tau: float = Field(0.5, description="Threshold tau of s = clamp(kappa - tau, -0.001, 0.8) (L-sTDE README: 0.5).")
-    train_zero_p: float = Field(0.5, ge=0, le=1, description="Training-time probability of zeroing the observation-derived inputs (released: 0.5).")
+    counterfactual: Literal["zeros", "ones", "random"] = Field("zeros", description="Counterfactual replacement of the observation (the f_img map): L-sTDE --TDE_mode (README: zero; parser default random).")
+    tau: float = Field(0.5, description="Threshold tau of s = clamp(kappa - tau, -0.001, 0.8): L-sTDE --TDE_threshold (README: 0.5; parser default 2.0, which never lets s > 0 since kappa < 1).")
+    train_zero_p: float = Field(0.5, ge=0, le=1, description="Training-time probability of zeroing the observation (f_img map) per row and step (L-sTDE rand_zero: 0.5).")
     fixed_scale: float | None = Field(None, description="Use this s instead of the kappa-derived one (ablations, tests).")
+    update_scale: float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view, the kappa of the TDE scale (L-sTDE update_co 5.0).")
+    memory: int = Field(MEMORY, ge=1, description="Views remembered for novelty (L-sTDE stack_length 20).")
 
 
 def _build_controller(graphs, controller):
@@ -95,7 +101,7 @@ class AKGVPBase(Navigator):
     def __init__(self, dims: InputDims, opts: AKGVPOptions, *, graphs=None, controller=None, **_context):
         super().__init__()
         self.opts, self.dims = opts, dims
-        self.controller = _build_controller(graphs, controller) if opts.use_gra or self._needs_kappa() else None
+        self.controller = _build_controller(graphs, controller) if opts.use_gra else None
         if opts.use_gra and self.controller is None:
             raise MissingArtifact("akgvp: f_gra needs knowledge graphs (graphs=...)")
         ch = 0
@@ -116,9 +122,6 @@ class AKGVPBase(Navigator):
         self.img_dropout = nn.Dropout(opts.dropout)
         self.fusion = PointwiseFusion(ch, IMG_REDUCED, opts.dropout, dims.img_size)
         self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
-
-    def _needs_kappa(self) -> bool:
-        return False
 
     def initial_state(self, obs: Obs) -> State:
         state = self.core.initial_state(obs.batch_size, obs.target.device)
@@ -166,43 +169,61 @@ class AKGVPBase(Navigator):
 
 @register_navigator
 class AKGVPCI(AKGVPBase):
-    """AKGVP-CI: AKGVP-Base + L-sTDE's total direct effect (TDE) at test time.
+    """AKGVP-CI: AKGVP-Base + L-sTDE's total direct effect (TDE) at test time (paper IV-B: "to
+    eliminate the prediction bias brought by the experience, e.g. prior knowledge from the
+    knowledge graph").
 
-    Observation-derived inputs = the image map and the graph map (f_gra depends on what the
-    agent has seen through graph adaptation and the current zone). In training they are zeroed
-    together with probability ``train_zero_p`` per row and step (released code); at evaluation a
-    counterfactual pass replaces them (zeros/ones/random) and
-    ``logits = (1 + s) fact - s counterfact`` with ``s = clamp(kappa - tau, -0.001, 0.8)``,
-    kappa = the controller's ``info["kappa"]`` (how far graph adaptation moved the nodes).
-    The recurrent state always follows the factual pass.
+    As L-sTDE's ``LayoutModel`` / ``NavigationAgent.eval_at_state``: the counterfactual pass
+    removes the *observation* and keeps the *experience*. Observation = the f_img map (what the
+    agent sees now); experience = f_gra (the knowledge graph, adapted by what was seen), f_obj,
+    f_act and the recurrent state ``h, c`` (both passes start from the same state; the factual
+    pass's next state is kept). ``logits = (1 + s) fact - s counterfact``,
+    ``s = clamp(kappa - tau, -0.001, 0.8)``; kappa is L-sTDE's: the per-room-type Dirichlet
+    co-occurrence prior (context ``priors=``, counted on the training scenes) updated from the
+    detector's report on a new view with >= 2 goal categories, ``kappa = tanh(|KL(post || prior)|)``,
+    ``kappa <- 0.8 kappa`` otherwise (:func:`akgvp.policy.priors.prior_step`). In training the
+    f_img map is zeroed with probability ``train_zero_p`` per row and step and kappa is not
+    computed (L-sTDE computes the KL only in test mode). ``info["kappa"]`` and
+    ``info["tde_scale"]`` report it at evaluation.
     """
 
     name = "akgvp-ci"
     Options = AKGVPCIOptions
 
-    CF_KEYS = ("img", "gra")
+    #: The observation, replaced in the counterfactual (L-sTDE: image and per-view detection maps).
+    CF_KEYS = ("img",)
 
-    def _needs_kappa(self) -> bool:
-        return self.opts.fixed_scale is None
+    def __init__(self, dims: InputDims, opts: AKGVPCIOptions, *, graphs=None, controller=None, priors=None,
+                 train_world=None, world=None, train_scenes=None, **_context):
+        super().__init__(dims, opts, graphs=graphs, controller=controller)
+        alpha, self.prior_source = resolve_priors(priors, train_world if train_world is not None else world, train_scenes)
+        self.register_buffer("priors", alpha)
 
-    def _scale(self, info: dict[str, Tensor], batch: int, device) -> Tensor:
+    def initial_state(self, obs: Obs) -> State:
+        state = super().initial_state(obs)
+        state.update(initial_prior_state(self.priors, obs.room_type, self.opts.memory))
+        return state
+
+    def _scale(self, kappa: Tensor) -> Tensor:
         if self.opts.fixed_scale is not None:
-            return torch.full((batch,), float(self.opts.fixed_scale), device=device)
-        kappa = info.get("kappa")
-        kappa = torch.zeros(batch, device=device) if kappa is None else kappa.float().reshape(batch)
+            return torch.full_like(kappa, float(self.opts.fixed_scale))
         return tde_scale(kappa, self.opts.tau)
 
     def step(self, obs: Obs, state: State) -> NavOutput:
         f_gra, hl_state, info = self._high_level(obs, state)
         maps = self._maps(obs, f_gra)
+        prior = {k: state[k] for k in PRIOR_KEYS}
         if self.training:
             keep = random_keep(obs.batch_size, self.opts.train_zero_p, obs.target.device)
             maps = {k: (v * keep if k in self.CF_KEYS else v) for k, v in maps.items()}
             logits, value, h, c = self._decide(maps, state)
-            return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state}, info or None)
+            return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state, **prior}, info or None)
+        alpha, memory, kappa, _ = prior_step(prior["prior_alpha"], prior["prior_memory"], prior["prior_kappa"],
+                                             obs.visible, self.opts.update_scale)
         fact, value, h, c = self._decide(maps, state)
         cf_maps = {k: (counterfactual(v, self.opts.counterfactual) if k in self.CF_KEYS else v) for k, v in maps.items()}
-        cf, _, _, _ = self._decide(cf_maps, state)
-        s = self._scale(info, obs.batch_size, fact.device)
-        info = {**info, "tde_scale": s}
-        return NavOutput(self._gate(tde_logits(fact, cf, s), obs), value, {"h": h, "c": c, **hl_state}, info)
+        cf = self._decide(cf_maps, state)[0]  # same h, c: the experience is kept
+        s = self._scale(kappa.float())
+        new_state = {"h": h, "c": c, **hl_state, "prior_alpha": alpha, "prior_memory": memory, "prior_kappa": kappa}
+        info = {**info, "kappa": kappa, "tde_scale": s}
+        return NavOutput(self._gate(tde_logits(fact, cf, s), obs), value, new_state, info)

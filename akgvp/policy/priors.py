@@ -195,3 +195,22 @@ def initial_prior_state(priors: Tensor, room_type: Tensor, memory: int = MEMORY)
         "prior_memory": alpha.new_zeros(b, memory, c),
         "prior_kappa": alpha.new_zeros(b),
     }
+
+
+def resolve_priors(priors=None, world=None, train_scenes=None) -> tuple[Tensor, str]:
+    """The ``(4, 22, 22)`` prior tensor and where it came from.
+
+    ``priors=`` a :class:`CooccurrencePriors`, array or tensor (the trainer's context passes the
+    training world's, :mod:`akgvp.rl.context`); else built from ``world`` (the navigator's
+    ``train_world=`` or ``world=``, restricted to ``train_scenes=`` if given); else the
+    uninformative ``alpha = 1`` off the diagonal (a checkpoint loaded afterwards replaces it:
+    the prior is a persistent buffer).
+    """
+    if priors is not None:
+        alpha = priors.alpha if isinstance(priors, CooccurrencePriors) else priors
+        return torch.as_tensor(np.asarray(alpha, dtype=np.float32)), "given"
+    if world is not None:
+        return build_priors(world, list(train_scenes) if train_scenes is not None else None).tensor(), "world"
+    c = len(CATEGORIES)
+    alpha = torch.ones(len(ROOM_TYPES), c, c) - torch.eye(c)
+    return alpha, "uninformative"

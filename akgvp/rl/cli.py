@@ -81,6 +81,11 @@ def _evaluate(args) -> int:
     result = evaluate(_checkpoint(run_dir, args.checkpoint), cfg, out, record=record)
     print(json.dumps({k: round(v, 4) for k, v in result.metrics.items()}))
     print(f"per-episode CSV: {result.csv}")
+    if len(result.tde_scale):
+        from .tde import describe
+
+        print(describe(result.tde_scale))
+        print(f"TDE-scale histogram: {', '.join(map(str, result.artifacts))}")
     if record:  # the command layer may reach the viz package; akgvp.rl itself never does
         from ..viz.runs import record_traces
 

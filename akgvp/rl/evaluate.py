@@ -31,6 +31,7 @@ from ..seeding import rng
 from .a3c import _autocast, torch_threads
 from .checkpoint import load_checkpoint
 from .config import EvalConfig, RunConfig
+from .tde import summarize_tde, write_tde
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
 
@@ -43,6 +44,10 @@ class EvalResult:
     csv: Path | None
     traces: list[EpisodeTrace] = field(default_factory=list)
     rows: list[dict] = field(default_factory=list)
+    #: Further files of the evaluation to log (the TDE-scale histogram of CI navigators).
+    artifacts: list[Path] = field(default_factory=list)
+    #: Per-step TDE scale of every active row, ``(n,)`` (empty for navigators without TDE).
+    tde_scale: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
 
 
 class _Slot:
@@ -74,8 +79,11 @@ def _zone(info: dict | None, key: str, i: int) -> int:
 
 
 def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: EvalConfig, *, seed: int = 0,
-                 record: list[int] | None = None, bf16: bool = False, navigator: str = "") -> tuple[list[dict], list[EpisodeTrace]]:
-    """Run every episode once; returns per-episode rows (in list order) and traces of ``record``."""
+                 record: list[int] | None = None, bf16: bool = False, navigator: str = "",
+                 tde: list[np.ndarray] | None = None) -> tuple[list[dict], list[EpisodeTrace]]:
+    """Run every episode once; returns per-episode rows (in list order) and traces of ``record``.
+    With ``tde`` (a list), the navigator's per-step ``info["tde_scale"]`` of the active rows is
+    appended to it."""
     was_training = model.training
     model.eval()
     torch.manual_seed(seed)
@@ -99,6 +107,8 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
         while not env.finished:
             act = np.flatnonzero(obs.active)  # finished slots are left out of the forward pass
             out, state = _forward(model, builder, obs, state, act, bf16)
+            if tde is not None and out.info and "tde_scale" in out.info:
+                tde.append(out.info["tde_scale"].float().reshape(-1).numpy().copy())
             actions = np.zeros(env.n, dtype=np.int64)
             actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], ec.greedy)
             probs = torch.softmax(out.logits.float(), 1).numpy()
@@ -191,13 +201,19 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     model = open_training(cfg).make_navigator()
     model.load_state_dict(ckpt["model"])
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
+    tde: list[np.ndarray] = []
     with torch_threads(cfg.train.threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
-                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name)
+                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde)
     metrics = metrics_of(rows)
     out_dir = Path(out_dir)
+    scale = np.concatenate(tde) if tde else np.zeros(0, np.float32)
+    artifacts: list[Path] = []
+    if len(scale):
+        metrics.update(summarize_tde(scale))
+        artifacts = write_tde(out_dir, scale, f"{cfg.navigator.name} on {cfg.eval.episodes}: per-step TDE scale")
     path = write_csv(out_dir / "episodes.csv", rows)
     atomic_write_json(out_dir / "metrics.json", {"metrics": metrics, "checkpoint": str(checkpoint),
                                                  "episodes": cfg.eval.episodes, "seed": cfg.seed,
                                                  "steps": int(ckpt["counters"].get("steps", 0))})
-    return EvalResult(metrics, path, traces, rows)
+    return EvalResult(metrics, path, traces, rows, artifacts, scale)

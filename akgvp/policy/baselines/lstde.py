@@ -5,12 +5,10 @@ from __future__ import annotations
 
 from typing import Literal
 
-import numpy as np
 import torch
 from pydantic import Field
 from torch import Tensor, nn
 
-from ...constants import CATEGORIES, ROOM_TYPES
 from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import (
     ACT_EMBED,
@@ -31,11 +29,10 @@ from ..common import (
 from ..priors import (
     MEMORY,
     UPDATE_SCALE,
-    CooccurrencePriors,
     attention_weights,
-    build_priors,
     initial_prior_state,
     prior_step,
+    resolve_priors,
 )
 from .detection import RowMaps, detection_rows
 
@@ -56,25 +53,6 @@ class LSTDEOptions(NavigatorOptions):
     update_scale: float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view (released update_co 5.0).")
     memory: int = Field(MEMORY, ge=1, description="Views remembered for novelty (released stack_length 20; 1 reproduces its slot-0 overwrite).")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
-
-
-def resolve_priors(priors=None, world=None, train_scenes=None) -> tuple[Tensor, str]:
-    """The ``(4, 22, 22)`` prior tensor and where it came from.
-
-    ``priors=`` a :class:`CooccurrencePriors`, array or tensor (the trainer's context passes the
-    training world's, :mod:`akgvp.rl.context`); else built from ``world`` (the navigator's
-    ``train_world=`` or ``world=``, restricted to ``train_scenes=`` if given); else the
-    uninformative ``alpha = 1`` off the diagonal (a checkpoint loaded afterwards replaces it:
-    the prior is a persistent buffer).
-    """
-    if priors is not None:
-        alpha = priors.alpha if isinstance(priors, CooccurrencePriors) else priors
-        return torch.as_tensor(np.asarray(alpha, dtype=np.float32)), "given"
-    if world is not None:
-        return build_priors(world, list(train_scenes) if train_scenes is not None else None).tensor(), "world"
-    c = len(CATEGORIES)
-    alpha = torch.ones(len(ROOM_TYPES), c, c) - torch.eye(c)
-    return alpha, "uninformative"
 
 
 @register_navigator
