@@ -5,6 +5,7 @@ category (a Bowl beside the Fridge and alone in one view), so each check can fai
 from __future__ import annotations
 
 import json
+
 import numpy as np
 import pytest
 import torch
