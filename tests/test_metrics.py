@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from akgvp.envs.metrics import dts, spl, success, summarize
+from akgvp.envs.metrics import dts, long_paths, proximity_summary, spl, success, summarize
 
 
 def test_success_needs_done_and_visibility():
@@ -31,5 +31,21 @@ def test_summarize_overall_and_long_paths():
     assert m["SR"] == 0.5
     assert m["SPL"] == pytest.approx((1.0 + 0 + 10 / 20 + 0) / 4)
     assert m["DTS"] == pytest.approx((0 + 2.0 + 0 + 0.5) / 4)
-    assert m["SR_L5"] == 0.5 and m["SPL_L5"] == pytest.approx(0.25)
-    assert math.isnan(summarize(np.array([1]), np.array([1]), np.array([2]), np.array([0.0]))["SR_L5"])
+    # L* >= 5 as the released code: len(path) >= 5, i.e. moves >= 4 -> episodes 0, 1, 2
+    assert m["SR_L5"] == pytest.approx(2 / 3) and m["SPL_L5"] == pytest.approx((1.0 + 0 + 0.5) / 3)
+    assert math.isnan(summarize(np.array([1]), np.array([3]), np.array([4]), np.array([0.0]))["SR_L5"])
+
+
+def test_l5_bucket_is_the_released_len_path_at_least_5():
+    """released get_bucketed_metrics: best_path_length = len(networkx path) = moves + 1 >= 5."""
+    assert long_paths(np.array([3, 4, 5])).tolist() == [False, True, True]
+    m = summarize(np.array([0, 1]), np.array([3, 4]), np.array([4, 5]), np.array([0.0, 0.0]))
+    assert m["SR_L5"] == 1.0  # the 4-move episode is in the bucket, the 3-move one is not
+
+
+def test_proximity_reading_counts_the_final_distance_only():
+    # ends 1.0 m (Done while not visible), 1.5 m (timed out), 2.0 m away
+    p = proximity_summary(np.array([4, 6, 2]), np.array([10, 100, 3]), np.array([1.0, 1.5, 2.0]))
+    assert p["SR_prox"] == pytest.approx(2 / 3)
+    assert p["SPL_prox"] == pytest.approx((5 / 10 + 7 / 100 + 0) / 3)
+    assert p["SR_L5_prox"] == 1.0 and p["SPL_L5_prox"] == pytest.approx((0.5 + 0.07) / 2)

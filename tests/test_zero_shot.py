@@ -157,9 +157,15 @@ def test_zero_shot_run_trains_and_validates_on_seen(root, tmp_path, monkeypatch)
     # evaluation of the CI navigator records its per-step TDE scale (metrics + histogram files)
     from akgvp.rl.evaluate import evaluate
 
-    ev = evaluate(result.best_checkpoint, _cfg(root, True).model_copy(update={"eval": _cfg(root, True).eval.model_copy(update={"episodes": "zeroshot-test"})}), tmp_path / "eval")
+    cfg = _cfg(root, True)
+    ev = evaluate(result.best_checkpoint, cfg.model_copy(update={"eval": cfg.eval.model_copy(update={"episodes": "zeroshot-test"})}), tmp_path / "eval")
+    assert "SR_prox" not in ev.metrics  # the second success reading is off by default
     steps = sum(r["L"] for r in ev.rows)
     assert len(ev.tde_scale) == steps == ev.metrics["tde_steps"]
     assert ev.metrics["tde_scale_mean"] == pytest.approx(float(ev.tde_scale.astype(np.float64).mean()))
     hist = json.loads((tmp_path / "eval" / "tde_scale.json").read_text())
     assert sum(hist["counts"]) == steps and (tmp_path / "eval" / "tde_scale.png").stat().st_size > 0
+    on = cfg.eval.model_copy(update={"episodes": "zeroshot-test", "proximity_success": True})
+    prox = evaluate(result.best_checkpoint, cfg.model_copy(update={"eval": on}), tmp_path / "eval-prox").metrics
+    near = np.array([r["final_distance"] <= 1.5 for r in ev.rows])
+    assert prox["SR_prox"] == pytest.approx(near.mean()) and prox["SR"] == ev.metrics["SR"]

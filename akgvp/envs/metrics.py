@@ -6,8 +6,14 @@ Path lengths are counted in actions, consistently on both sides of SPL:
   visible (``Scene.distances``), **plus one for Done**: the shortest successful episode.
 - ``L``  = every action the agent took, Done included (a timed-out episode has ``L`` = limit).
 
-The "L* >= 5" subset of the tables uses the move count ``shortest >= 5`` (SAVN's
-``best_path_length`` convention, which does not count Done).
+The "L* >= 5" subset of the tables is counted as the released code counts it
+(``runners/train_util.py`` ``get_bucketed_metrics``: ``best_path_length >= 5``, where
+``best_path_length = len(path)`` of networkx's shortest state path, both end states included,
+i.e. moves + 1): ``shortest_moves + 1 >= 5``, i.e. **moves >= 4** (= our ``L*`` >= 5).
+
+A second success reading (paper IV-B: "successful without discrimination if it is within a
+distance of 1.5m from the goal object") is :func:`proximity_summary`, reported beside the main
+one when ``eval.proximity_success`` is on (off by default).
 """
 
 from __future__ import annotations
@@ -39,15 +45,43 @@ def dts(final_distance: np.ndarray) -> np.ndarray:
 
 def summarize(succeeded: np.ndarray, shortest_moves: np.ndarray, length: np.ndarray,
               final_distance: np.ndarray) -> dict[str, float]:
-    """SR, SPL, DTS (all episodes) and SR_L5, SPL_L5 (episodes with ``shortest_moves >= 5``).
+    """SR, SPL, DTS (all episodes) and SR_L5, SPL_L5 (episodes with ``L* = shortest_moves + 1 >= 5``,
+    the released ``best_path_length >= 5``).
 
     SR and SPL are fractions in [0, 1]; tables print them as percentages like the paper.
     """
     s = np.asarray(succeeded, dtype=bool)
     sp = spl(s, shortest_moves, length)
     d = dts(final_distance)
-    long = np.asarray(shortest_moves) >= 5
+    long = long_paths(shortest_moves)
     out = {"SR": float(s.mean()), "SPL": float(sp.mean()), "DTS": float(d.mean()), "episodes": float(len(s))}
     out["SR_L5"] = float(s[long].mean()) if long.any() else float("nan")
     out["SPL_L5"] = float(sp[long].mean()) if long.any() else float("nan")
+    return out
+
+
+#: The released ``get_bucketed_metrics`` bucket: ``best_path_length`` (= moves + 1) >= 5.
+L5_MIN_PATH: int = 5
+#: Radius (m) of the second success reading (paper IV-B).
+PROXIMITY_RADIUS: float = 1.5
+
+
+def long_paths(shortest_moves: np.ndarray) -> np.ndarray:
+    """Episodes of the "L* >= 5" subset: ``shortest_moves + 1 >= 5`` (moves >= 4), as the released
+    code's ``len(path) >= 5``."""
+    return np.asarray(shortest_moves) + 1 >= L5_MIN_PATH
+
+
+def proximity_summary(shortest_moves: np.ndarray, length: np.ndarray, final_distance: np.ndarray,
+                      radius: float = PROXIMITY_RADIUS) -> dict[str, float]:
+    """The second success reading: an episode counts as successful "without discrimination" if
+    it ends (Done or the step limit) with the agent within ``radius`` m (xz) of a target
+    instance, whatever it sees or decides. ``SR_prox``, ``SPL_prox`` (same L* and L as SPL) and
+    their L* >= 5 forms."""
+    s = np.asarray(final_distance, dtype=np.float64) <= radius
+    sp = spl(s, shortest_moves, length)
+    long = long_paths(shortest_moves)
+    out = {"SR_prox": float(s.mean()), "SPL_prox": float(sp.mean())}
+    out["SR_L5_prox"] = float(s[long].mean()) if long.any() else float("nan")
+    out["SPL_L5_prox"] = float(sp[long].mean()) if long.any() else float("nan")
     return out

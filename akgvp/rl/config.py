@@ -81,6 +81,7 @@ class EvalConfig(_Model):
     greedy: bool = Field(False, description="argmax actions instead of sampling (the released code samples).")
     batch: int = Field(64, ge=1, description="Episodes stepped at once.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward at evaluation (faster on AMX CPUs; numbers differ slightly from fp32).")
+    proximity_success: bool = Field(False, description="Also report the paper's second success reading (IV-B, 'successful without discrimination' within 1.5 m of the goal when the episode ends): metrics SR_prox, SPL_prox, SR_L5_prox, SPL_L5_prox.")
 
 
 class RunConfig(_Model):

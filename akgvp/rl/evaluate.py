@@ -1,4 +1,5 @@
-"""Evaluation on a fixed episode list (paper IV-A): SR, SPL, DTS overall and for L* >= 5.
+"""Evaluation on a fixed episode list (paper IV-A): SR, SPL, DTS overall and for L* >= 5
+(counted as the released code: moves >= 4, :mod:`akgvp.envs.metrics`).
 
 Episodes are stepped in batches with :class:`~akgvp.envs.vec.VecObjectNav` (each listed episode
 runs exactly once), at most ``max_steps`` actions (``max_steps_living_room`` in living rooms).
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 
 from ..constants import ROOM_TYPES
-from ..envs.metrics import summarize
+from ..envs.metrics import proximity_summary, summarize
 from ..envs.trace import EpisodeTrace
 from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
@@ -175,10 +176,14 @@ def _trace(slot: _Slot, ep, success: bool, navigator: str) -> EpisodeTrace:
     )
 
 
-def metrics_of(rows: list[dict]) -> dict[str, float]:
-    """SR, SPL, DTS, SR_L5, SPL_L5 of per-episode rows (:func:`akgvp.envs.metrics.summarize`)."""
+def metrics_of(rows: list[dict], proximity: bool = False) -> dict[str, float]:
+    """SR, SPL, DTS, SR_L5, SPL_L5 of per-episode rows (:func:`akgvp.envs.metrics.summarize`);
+    with ``proximity`` also the second success reading (``SR_prox`` ..., :func:`proximity_summary`)."""
     col = {k: np.array([r[k] for r in rows]) for k in ("success", "shortest_moves", "L", "final_distance")}
-    return summarize(col["success"], col["shortest_moves"], col["L"], col["final_distance"])
+    out = summarize(col["success"], col["shortest_moves"], col["L"], col["final_distance"])
+    if proximity:
+        out.update(proximity_summary(col["shortest_moves"], col["L"], col["final_distance"]))
+    return out
 
 
 def write_csv(path: Path, rows: list[dict]) -> Path:
@@ -205,7 +210,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     with torch_threads(cfg.train.threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
                                     bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde)
-    metrics = metrics_of(rows)
+    metrics = metrics_of(rows, cfg.eval.proximity_success)
     out_dir = Path(out_dir)
     scale = np.concatenate(tde) if tde else np.zeros(0, np.float32)
     artifacts: list[Path] = []

@@ -17,5 +17,5 @@ sed -e "s/^seed: 0/seed: $seed/" -e "s/navigator: {name: [a-z-]*}/navigator: {na
 for run in "$nav" random; do
   akgvp train "$runs/$run-s$seed.yaml" --run-dir "$runs/$run-s$seed" --resume --quiet
   ckpt=best; [ "$run" = random ] && ckpt=last
-  echo "$run seed $seed: $(akgvp evaluate --run-dir "$runs/$run-s$seed" --checkpoint $ckpt | head -1)"
+  echo "$run seed $seed: $(akgvp evaluate --run-dir "$runs/$run-s$seed" --checkpoint $ckpt | sed -n 1p)"
 done
