@@ -1,5 +1,5 @@
 # Table IV: the inputs of the low-level controller switched off one by one (AKGVP (CI);
-# the last row, everything on, is Table I's AKGVP (CI): 76.78).
+# the row "all four", everything on, is Table I's AKGVP (CI): 76.78; two diagnostic rows of ours follow).
 family: components
 table: IV
 title: Ablation of the components of the low-level controller's input
@@ -43,3 +43,20 @@ variants:
     reference: img+obj+gra+act
     columns: {f_img: "yes", f_obj: "yes", f_gra: "yes", f_act: "yes"}
     overrides: {navigator: {options: {use_img: true, use_obj: true, use_gra: true, use_act: true}}}
+# Diagnostics (ours, labelled so in the table; not rows of the paper):
+  - name: Random walk + Done gate
+    reference: null
+    diagnostic: true   # uniform moves, Done exactly when the detector reports the target: the
+                       # share of SR the shared Done gate and detector give with no navigation
+    columns: {f_img: "—", f_obj: "—", f_gra: "—", f_act: "—"}
+    overrides: {navigator: {name: random-walk-gated, options: {}}}
+    budget:   # nothing to learn
+      tiny: {train: {total_steps: 30}}
+      demo: {train: {total_steps: 30}}
+      paper-size: {train: {total_steps: 30}}
+  - name: AKGVP (Base), no gate (paper text)
+    reference: null
+    diagnostic: true   # AKGVP-Base as the paper's text describes it: no Done gate (the released
+                       # code's action_at_scale, which every other row has); Done learnt from reward
+    columns: {f_img: "yes", f_obj: "yes", f_gra: "yes", f_act: "yes"}
+    overrides: {navigator: {name: akgvp-base, options: {done_gate: false}}}

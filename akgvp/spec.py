@@ -75,6 +75,7 @@ class Variant(_Model):
     name: str = Field(min_length=1, description="Row label as printed in the table, e.g. 'AKGVP (CI)'.")
     reference: str | None = Field(None, description="Row key of the paper's published numbers (akgvp/harness/paper_tables.json); null = none.")
     columns: dict[str, str] = Field(default_factory=dict, description="Extra table cells of this row, e.g. {'Pre-training': 'CLIP', 'Frozen': 'yes'}.")
+    diagnostic: bool = Field(False, description="A diagnostic row of ours, not a row of the paper (e.g. 'Random walk + Done gate'): the tables label it so and it never has a reference.")
     overrides: dict[str, Any] = Field(default_factory=dict, description="RunConfig overrides (nested dict) applied on top of the spec's defaults and budget.")
     budget: dict[str, dict[str, Any]] = Field(default_factory=dict, description="Per profile name: this row's own budget overrides, applied after 'overrides' (e.g. an unfrozen encoder is far slower).")
 
@@ -102,6 +103,9 @@ class ExperimentSpec(_Model):
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"variant names must be unique, repeated: {dup}")
+        bad = [v.name for v in self.variants if v.diagnostic and v.reference]
+        if bad:
+            raise ValueError(f"a diagnostic row has no paper reference: {bad}")
         if len(set(self.seeds)) != len(self.seeds):
             raise ValueError("seeds must be unique")
         bad = sorted(set(self.budget) - set(PROFILES))

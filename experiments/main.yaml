@@ -26,6 +26,15 @@ variants:
       tiny: {train: {total_steps: 30}}
       demo: {train: {total_steps: 30}}
       paper-size: {train: {total_steps: 30}}
+  - name: Random walk + Done gate
+    reference: null
+    diagnostic: true   # ours: uniform moves, Done exactly when the detector reports the target
+                       # (the gated rows' gate and detector, no navigation): what the gate alone gives
+    overrides: {navigator: {name: random-walk-gated}}
+    budget:   # nothing to learn
+      tiny: {train: {total_steps: 30}}
+      demo: {train: {total_steps: 30}}
+      paper-size: {train: {total_steps: 30}}
   - name: Baseline
     reference: Baseline
     overrides: {navigator: {name: baseline}}

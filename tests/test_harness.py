@@ -339,7 +339,7 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     args = ["--profile", "tiny", "--seeds", "0", "--data-root", tiny_data, "--tracking-uri", uri, "--out", str(reports)]
     assert main(["tables", *(str(root / r) for r in TINY_ROWS), *args]) == 0
     md = (reports / "tableIV-components.md").read_text()
-    assert "1 finished of 5 expected" in md and "(n=1)" in md
+    assert "1 finished of 7 expected" in md and "(n=1)" in md
     assert len(list(reports.glob("*.png"))) == 8
 
 

@@ -14,8 +14,8 @@ from akgvp.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_SPECS = {
-    "experiments/main.yaml": ("I", 8), "experiments/zeroshot.yaml": ("II", 6),
-    "ablations/pretraining.yaml": ("III", 4), "ablations/components.yaml": ("IV", 5),
+    "experiments/main.yaml": ("I", 9), "experiments/zeroshot.yaml": ("II", 6),
+    "ablations/pretraining.yaml": ("III", 4), "ablations/components.yaml": ("IV", 7),
 }
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
@@ -60,6 +60,19 @@ def test_paper_specs_check_and_expand(rel: str):
     assert len({j.digest for j in jobs}) == len(jobs)  # every run is distinct
     assert all(j.cfg.encoder.weights == "random-init" for j in jobs)
     assert {j.cfg.seed for j in jobs} == {0, 1, 2}
+
+
+def test_diagnostic_rows_are_marked_and_have_no_reference(tmp_path: Path):
+    diag = {rel: [v.name for v in S.load_spec(ROOT / rel).variants if v.diagnostic] for rel in PAPER_SPECS}
+    assert diag["experiments/main.yaml"] == ["Random walk + Done gate"]
+    assert diag["ablations/components.yaml"] == ["Random walk + Done gate", "AKGVP (Base), no gate (paper text)"]
+    _, jobs = S.check(ROOT / "ablations/components.yaml")
+    nav = {j.variant: j.cfg.navigator for j in jobs}
+    assert nav["AKGVP (Base), no gate (paper text)"].name == "akgvp-base" and nav["AKGVP (Base), no gate (paper text)"].options["done_gate"] is False
+    assert nav["Random walk + Done gate"].name == "random-walk-gated"
+    bad = MINIMAL.replace("      - name: B\n", "      - name: B\n        diagnostic: true\n        reference: Baseline\n")
+    with pytest.raises(InputError, match="a diagnostic row has no paper reference"):
+        S.load_spec(write(tmp_path, bad))
 
 
 def test_table_rows_have_the_papers_switches():

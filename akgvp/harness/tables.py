@@ -91,11 +91,20 @@ def aggregate(spec: ExperimentSpec, runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: Suffix of a diagnostic row's printed name (``Variant.diagnostic``).
+DIAGNOSTIC_MARK = " [diagnostic, ours]"
+
+
+def row_label(v) -> str:
+    """The printed row name: ``v.name``, marked when the row is one of our diagnostics."""
+    return v.name + (DIAGNOSTIC_MARK if v.diagnostic else "")
+
+
 def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
     paper = paper_tables()["tables"][spec.table]
     out = []
     for v, (_, s) in zip(spec.variants, stats.iterrows(), strict=True):
-        row = {"Navigator": v.name, **{c: v.columns.get(c, "") for c in spec.columns}, "Seeds": str(s["n"]),
+        row = {"Navigator": row_label(v), **{c: v.columns.get(c, "") for c in spec.columns}, "Seeds": str(s["n"]),
                "Steps": "" if s["steps"] is None or pd.isna(s["steps"]) else f"{int(s['steps']):,}"}
         row.update({f"{m} ours": cell(s[f"{m}_mean"], s[f"{m}_std"], m, s["n"]) for m in METRICS})
         ref = paper.get(v.reference, {}) if v.reference else {}
@@ -140,6 +149,10 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
         "units": "SR and SPL in %, DTS in m",
         "reference": "'paper' columns: published numbers (Xu et al., ICRA 2024), not ours",
     }
+    diag = [v.name for v in spec.variants if v.diagnostic]
+    if diag:
+        prov["diagnostics"] = (f"rows marked{DIAGNOSTIC_MARK} are ours, not rows of the paper ({', '.join(diag)}): "
+                               "they show what the shared Done gate / detector give by themselves")
     return prov
 
 
@@ -196,7 +209,7 @@ def plot_bars(t: Table, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     paper = paper_tables()["tables"][t.spec.table]
-    names = [v.name for v in t.spec.variants]
+    names = [row_label(v) for v in t.spec.variants]
     x = np.arange(len(names))
     fig, axes = plt.subplots(1, len(METRICS), figsize=(4.2 * len(METRICS), 3.6))
     for ax, m in zip(axes, METRICS, strict=True):
@@ -240,7 +253,7 @@ def plot_curves(t: Table, runs: pd.DataFrame, uri: str, path: Path) -> None:
             for j, run_id in enumerate(sub["run_id"]):
                 h = sorted((m.step, m.value) for m in client.get_metric_history(run_id, key))
                 if h:
-                    ax.plot(*zip(*h, strict=True), color=f"C{i % 10}", lw=1, label=v.name if j == 0 else None)
+                    ax.plot(*zip(*h, strict=True), color=f"C{i % 10}", lw=1, label=row_label(v) if j == 0 else None)
         ax.set_title(key)
         ax.set_xlabel("env steps")
     axes[0][0].legend(fontsize=7)
