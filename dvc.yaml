@@ -15,6 +15,7 @@ stages:
     cmd: akgvp episodes build --profile ${profile} --world ${world}
     deps:
       - data/${world}/${profile}/scenes
+      - akgvp/envs/cli.py        # which lists are written (val-seen: the zero-shot family's selection)
     outs:
       - data/${world}/${profile}/episodes
   features-clip:
