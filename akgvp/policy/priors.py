@@ -38,7 +38,7 @@ import torch
 from torch import Tensor
 from torch.distributions import Dirichlet, kl_divergence
 
-from ..constants import CATEGORIES, ROOM_TYPES
+from ..constants import CATEGORIES, CATEGORY_INDEX, ROOM_TYPES
 from ..errors import InputError
 from ..io import atomic_dir, atomic_write_json
 
@@ -83,10 +83,11 @@ class CooccurrencePriors:
         return torch.as_tensor(np.asarray(self.alpha, dtype=np.float32))
 
 
-def build_priors(world, scene_names: list[str] | None = None) -> CooccurrencePriors:
+def build_priors(world, scene_names: list[str] | None = None, hidden: tuple[str, ...] = ()) -> CooccurrencePriors:
     """Priors of every room type from ``world``'s scenes (default: all; pass the training split).
 
-    A room type with no scene gets the uninformative ``alpha = 1`` off the diagonal.
+    A room type with no scene gets the uninformative ``alpha = 1`` off the diagonal. ``hidden``
+    categories (zero-shot training) are counted as never seen: their rows and columns stay 1.
     """
     names = scene_names if scene_names is not None else world.names
     unknown = sorted(set(names) - set(world.names))
@@ -95,13 +96,15 @@ def build_priors(world, scene_names: list[str] | None = None) -> CooccurrencePri
     by_type: dict[str, list[np.ndarray]] = {rt: [] for rt in ROOM_TYPES}
     for scene in world.scenes:
         if scene.name in names:
-            by_type[scene.room_type].append(scene.category_visible)
+            seen = np.array(scene.category_visible, dtype=bool, copy=True)
+            seen[:, [CATEGORY_INDEX[c] for c in hidden]] = False
+            by_type[scene.room_type].append(seen)
     empty = np.ones((len(CATEGORIES), len(CATEGORIES)), dtype=np.float32)
     np.fill_diagonal(empty, 0.0)
     alpha = np.stack([cooccurrence_alpha(m) if m else empty for m in by_type.values()])
     manifest = {"kind": "lstde-cooccurrence-prior", "room_types": list(ROOM_TYPES),
                 "categories": list(CATEGORIES), "scenes": sorted(names),
-                "count": "states seeing both categories, +1; zero diagonal"}
+                "count": "states seeing both categories, +1; zero diagonal", "hidden": list(hidden)}
     return CooccurrencePriors(alpha, manifest)
 
 
@@ -192,3 +195,22 @@ def initial_prior_state(priors: Tensor, room_type: Tensor, memory: int = MEMORY)
         "prior_memory": alpha.new_zeros(b, memory, c),
         "prior_kappa": alpha.new_zeros(b),
     }
+
+
+def resolve_priors(priors=None, world=None, train_scenes=None) -> tuple[Tensor, str]:
+    """The ``(4, 22, 22)`` prior tensor and where it came from.
+
+    ``priors=`` a :class:`CooccurrencePriors`, array or tensor (the trainer's context passes the
+    training world's, :mod:`akgvp.rl.context`); else built from ``world`` (the navigator's
+    ``train_world=`` or ``world=``, restricted to ``train_scenes=`` if given); else the
+    uninformative ``alpha = 1`` off the diagonal (a checkpoint loaded afterwards replaces it:
+    the prior is a persistent buffer).
+    """
+    if priors is not None:
+        alpha = priors.alpha if isinstance(priors, CooccurrencePriors) else priors
+        return torch.as_tensor(np.asarray(alpha, dtype=np.float32)), "given"
+    if world is not None:
+        return build_priors(world, list(train_scenes) if train_scenes is not None else None).tensor(), "world"
+    c = len(CATEGORIES)
+    alpha = torch.ones(len(ROOM_TYPES), c, c) - torch.eye(c)
+    return alpha, "uninformative"

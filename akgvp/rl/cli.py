@@ -81,6 +81,11 @@ def _evaluate(args) -> int:
     result = evaluate(_checkpoint(run_dir, args.checkpoint), cfg, out, record=record)
     print(json.dumps({k: round(v, 4) for k, v in result.metrics.items()}))
     print(f"per-episode CSV: {result.csv}")
+    if len(result.tde_scale):
+        from .tde import describe
+
+        print(describe(result.tde_scale))
+        print(f"TDE-scale histogram: {', '.join(map(str, result.artifacts))}")
     if record:  # the command layer may reach the viz package; akgvp.rl itself never does
         from ..viz.runs import record_traces
 
@@ -112,7 +117,7 @@ def register(subparsers) -> None:
     e = subparsers.add_parser("evaluate", help="evaluate a trained run on a fixed episode list")
     e.add_argument("--run-dir", required=True, help="a trained run folder")
     e.add_argument("--checkpoint", default="best", help="best | last | PATH (default best-on-val)")
-    e.add_argument("--episodes", choices=("test", "val", "zeroshot-test"), default=None, help="episode list (default: the run's eval.episodes)")
+    e.add_argument("--episodes", choices=("test", "val", "zeroshot-test", "val-seen"), default=None, help="episode list (default: the run's eval.episodes)")
     e.add_argument("--greedy", action="store_true", help="argmax actions instead of sampling")
     e.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
     e.add_argument("--record", default=None, help="comma-separated episode indices to record to <out>/episodes.rrd (Rerun)")

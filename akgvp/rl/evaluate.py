@@ -1,4 +1,5 @@
-"""Evaluation on a fixed episode list (paper IV-A): SR, SPL, DTS overall and for L* >= 5.
+"""Evaluation on a fixed episode list (paper IV-A): SR, SPL, DTS overall and for L* >= 5
+(counted as the released code: moves >= 4, :mod:`akgvp.envs.metrics`).
 
 Episodes are stepped in batches with :class:`~akgvp.envs.vec.VecObjectNav` (each listed episode
 runs exactly once), at most ``max_steps`` actions (``max_steps_living_room`` in living rooms).
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 
 from ..constants import ROOM_TYPES
-from ..envs.metrics import summarize
+from ..envs.metrics import proximity_summary, summarize
 from ..envs.trace import EpisodeTrace
 from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
@@ -31,6 +32,7 @@ from ..seeding import rng
 from .a3c import _autocast, torch_threads
 from .checkpoint import load_checkpoint
 from .config import EvalConfig, RunConfig
+from .tde import summarize_tde, write_tde
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
 
@@ -43,6 +45,10 @@ class EvalResult:
     csv: Path | None
     traces: list[EpisodeTrace] = field(default_factory=list)
     rows: list[dict] = field(default_factory=list)
+    #: Further files of the evaluation to log (the TDE-scale histogram of CI navigators).
+    artifacts: list[Path] = field(default_factory=list)
+    #: Per-step TDE scale of every active row, ``(n,)`` (empty for navigators without TDE).
+    tde_scale: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
 
 
 class _Slot:
@@ -74,8 +80,11 @@ def _zone(info: dict | None, key: str, i: int) -> int:
 
 
 def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: EvalConfig, *, seed: int = 0,
-                 record: list[int] | None = None, bf16: bool = False, navigator: str = "") -> tuple[list[dict], list[EpisodeTrace]]:
-    """Run every episode once; returns per-episode rows (in list order) and traces of ``record``."""
+                 record: list[int] | None = None, bf16: bool = False, navigator: str = "",
+                 tde: list[np.ndarray] | None = None) -> tuple[list[dict], list[EpisodeTrace]]:
+    """Run every episode once; returns per-episode rows (in list order) and traces of ``record``.
+    With ``tde`` (a list), the navigator's per-step ``info["tde_scale"]`` of the active rows is
+    appended to it."""
     was_training = model.training
     model.eval()
     torch.manual_seed(seed)
@@ -99,6 +108,8 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
         while not env.finished:
             act = np.flatnonzero(obs.active)  # finished slots are left out of the forward pass
             out, state = _forward(model, builder, obs, state, act, bf16)
+            if tde is not None and out.info and "tde_scale" in out.info:
+                tde.append(out.info["tde_scale"].float().reshape(-1).numpy().copy())
             actions = np.zeros(env.n, dtype=np.int64)
             actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], ec.greedy)
             probs = torch.softmax(out.logits.float(), 1).numpy()
@@ -165,10 +176,14 @@ def _trace(slot: _Slot, ep, success: bool, navigator: str) -> EpisodeTrace:
     )
 
 
-def metrics_of(rows: list[dict]) -> dict[str, float]:
-    """SR, SPL, DTS, SR_L5, SPL_L5 of per-episode rows (:func:`akgvp.envs.metrics.summarize`)."""
+def metrics_of(rows: list[dict], proximity: bool = False) -> dict[str, float]:
+    """SR, SPL, DTS, SR_L5, SPL_L5 of per-episode rows (:func:`akgvp.envs.metrics.summarize`);
+    with ``proximity`` also the second success reading (``SR_prox`` ..., :func:`proximity_summary`)."""
     col = {k: np.array([r[k] for r in rows]) for k in ("success", "shortest_moves", "L", "final_distance")}
-    return summarize(col["success"], col["shortest_moves"], col["L"], col["final_distance"])
+    out = summarize(col["success"], col["shortest_moves"], col["L"], col["final_distance"])
+    if proximity:
+        out.update(proximity_summary(col["shortest_moves"], col["L"], col["final_distance"]))
+    return out
 
 
 def write_csv(path: Path, rows: list[dict]) -> Path:
@@ -191,13 +206,19 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     model = open_training(cfg).make_navigator()
     model.load_state_dict(ckpt["model"])
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
+    tde: list[np.ndarray] = []
     with torch_threads(cfg.train.threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
-                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name)
-    metrics = metrics_of(rows)
+                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde)
+    metrics = metrics_of(rows, cfg.eval.proximity_success)
     out_dir = Path(out_dir)
+    scale = np.concatenate(tde) if tde else np.zeros(0, np.float32)
+    artifacts: list[Path] = []
+    if len(scale):
+        metrics.update(summarize_tde(scale))
+        artifacts = write_tde(out_dir, scale, f"{cfg.navigator.name} on {cfg.eval.episodes}: per-step TDE scale")
     path = write_csv(out_dir / "episodes.csv", rows)
     atomic_write_json(out_dir / "metrics.json", {"metrics": metrics, "checkpoint": str(checkpoint),
                                                  "episodes": cfg.eval.episodes, "seed": cfg.seed,
                                                  "steps": int(ckpt["counters"].get("steps", 0))})
-    return EvalResult(metrics, path, traces, rows)
+    return EvalResult(metrics, path, traces, rows, artifacts, scale)
