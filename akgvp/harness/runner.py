@@ -1,18 +1,19 @@
-"""Run the experiment matrix: variants x seeds, in a local process pool or on a Ray cluster.
+"""Run the experiment matrix: variants x seeds, in local worker processes or on a Ray cluster.
 
-Everything goes through :func:`run_one` (train, evaluate, log to one MLflow run). The parent
-decides for each run, before any work starts, whether it is skipped (its digest FINISHED), resumed
-(an unfinished MLflow run with its digest exists: same run id, ``train(..., resume=True)`` in the
-same run folder) or new — so a rerun after ``kill -9`` duplicates and loses nothing. Workers die
-with the parent (Linux ``PR_SET_PDEATHSIG``), so a killed runner leaves no orphan logging on.
+Everything goes through :func:`run_one` (train, evaluate, log to one MLflow run). Right before a
+run starts, the runner claims its digest (:mod:`akgvp.harness.claims`, atomic across processes)
+and decides whether it is skipped (its digest FINISHED), reused (FINISHED in another family),
+resumed (an unfinished MLflow run with its digest exists: same run id, ``train(..., resume=True)``
+in the same run folder) or new — so a rerun after ``kill -9`` duplicates and loses nothing, and
+two runners on one store run each digest once. Workers die with the parent (Linux
+``PR_SET_PDEATHSIG``), so a killed runner leaves no orphan logging on; a run's error comes back
+to the runner intact (:mod:`akgvp.harness.dispatch`), and a worker that dies ends only its run.
 """
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import contextlib
 import json
-import multiprocessing as mp
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -111,7 +112,9 @@ def execute(item: WorkItem) -> dict[str, float]:
     try:
         tracker.start(item.job)
         metrics = run_one(item.job.cfg, item.run_dir, tracker, item.backend)
-    except BaseException:
+    except BaseException as e:
+        with contextlib.suppress(Exception):  # the run's own error is what must reach the user
+            tracker.client.set_tag(item.run_id, "akgvp.error", f"{type(e).__name__}: {e}"[:5000])
         tracker.finish("FAILED")
         raise
     finally:
@@ -142,21 +145,13 @@ class Outcome:
     status: str = "pending"
     metrics: dict[str, float] = field(default_factory=dict)
     error: str = ""
+    note: str = ""
 
     def summary(self) -> dict:
         j = self.job
         return {"family": j.family, "variant": j.variant, "seed": j.seed, "digest": j.digest,
                 "run_id": self.run_id, "action": self.action, "status": self.status,
-                "metrics": self.metrics, "error": self.error}
-
-
-def plan(jobs: list[RunJob], tracking: Tracking) -> list[Outcome]:
-    """Claim every job in MLflow (skip / resume / new) before any work starts."""
-    out = []
-    for job in jobs:
-        action, run_id = tracking.claim(job)
-        out.append(Outcome(job, run_id, action, status="skipped" if action == "skip" else "pending"))
-    return out
+                "metrics": self.metrics, "error": self.error, "note": self.note}
 
 
 class _Board:
@@ -198,87 +193,95 @@ class _Board:
         self.progress.update(self.task, completed=count["finished"] + count["failed"] + count["skipped"], status=status)
 
 
-def _settle(o: Outcome, fut) -> None:
-    try:
-        o.metrics, o.status = fut.result(), "finished"
-    except Exception as e:  # a failed run is reported and resumed by the next invocation
-        o.status, o.error = "failed", f"{type(e).__name__}: {e}"
+def _settle(o: Outcome, done, tracking: Tracking) -> None:
+    """Record how a started run came back; a worker that died without a word ends its run KILLED
+    (a worker's own FAILED, with its message, is kept)."""
+    from .claims import end_unfinished
+    from .dispatch import WorkerDied
+
+    if done.error is None:
+        o.metrics, o.status = done.result, "finished"
+        return
+    e = done.error
+    o.status, o.error = "failed", f"{type(e).__name__}: {e}"
+    if isinstance(e, WorkerDied):
+        end_unfinished(tracking, o.run_id, "KILLED", o.error)
 
 
-def _run_local(todo: list[Outcome], items: list[WorkItem], board: _Board, n: int, tracking: Tracking) -> None:
-    ctx = mp.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=die_with_parent) as pool:
-        futs = {pool.submit(execute, it): o for it, o in zip(items, todo, strict=True)}
-        pending = set(futs)
-        while pending:
-            done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
-            for f in done:
-                _settle(futs[f], f)
-                if isinstance(f.exception(), cf.process.BrokenProcessPool):
-                    tracking.tracker(futs[f].run_id).finish("KILLED")
-            board.update(sum(f.running() for f in pending))
+def _dispatch(outcomes: list[Outcome], make_item: Callable[[Outcome], WorkItem], executor, tracking: Tracking,
+              claims, board: _Board, poll_s: float = 0.3) -> None:
+    """Claim each job when a worker is free (so runners sharing a store share the matrix), start
+    it, settle what comes back; a job claimed by another live runner is retried until that runner
+    finishes it (then skipped) or dies (then resumed here)."""
+    from .claims import claim
 
-
-def _run_ray(todo: list[Outcome], items: list[WorkItem], board: _Board, address: str | None) -> None:
-    import ray
-
-    ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(execute)
-    refs = {remote.remote(it): o for it, o in zip(items, todo, strict=True)}
-    pending = list(refs)
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
-        for r in done:
-            _settle(refs[r], _RayFuture(r))
-        board.update(len(pending))
-
-
-class _RayFuture:
-    def __init__(self, ref):
-        self.ref = ref
-
-    def result(self):
-        import ray
-
-        return ray.get(self.ref)
-
-
-def _run_inline(todo: list[Outcome], items: list[WorkItem], board: _Board) -> None:
-    for it, o in zip(items, todo, strict=True):
-        fut: cf.Future = cf.Future()
-        try:
-            fut.set_result(execute(it))
-        except Exception as e:
-            fut.set_exception(e)
-        _settle(o, fut)
-        board.update(0)
+    waiting = [o for o in outcomes if o.action == "pending"]
+    running: dict[int, Outcome] = {}
+    while waiting or running:
+        busy = []
+        for o in waiting:
+            if executor.free() <= 0:
+                busy.append(o)
+                continue
+            action, run_id, note = claim(claims, tracking, o.job)
+            if action == "busy":
+                o.note = note
+                busy.append(o)
+                continue
+            o.action, o.run_id, o.note = action, run_id, note
+            if action in ("skip", "reuse"):
+                o.status = "skipped"
+                continue
+            o.status = "running"
+            running[id(o)] = o
+            executor.start(id(o), make_item(o))
+        waiting = busy
+        for d in executor.poll():
+            o = running.pop(d.key)
+            _settle(o, d, tracking)
+            claims.release(o.job.digest)
+        claims.heartbeat()
+        board.update(executor.running())
+        if waiting or running:
+            time.sleep(poll_s)
 
 
 def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri: str | None = None,
              parallel: int = 1, executor: str = "local", address: str | None = None,
              backend: Backend | None = None, show_progress: bool = True) -> list[Outcome]:
-    """Run every job not yet FINISHED in MLflow; ``executor`` is ``local`` (process pool of
-    ``parallel`` workers), ``ray`` (cluster at ``address``; None = a local Ray) or ``inline``."""
+    """Run every job not yet FINISHED in MLflow; ``executor`` is ``local`` (one process per run,
+    ``parallel`` at once), ``ray`` (cluster at ``address``; None = a local Ray) or ``inline``.
+
+    Each job is claimed (:mod:`akgvp.harness.claims`) right before it starts, so any number of
+    runners on one store run each digest once."""
     import os
+
+    from .claims import ClaimTable, claims_path, reap
+    from .dispatch import make_executor
 
     runs_root = Path(runs_root).resolve()
     tracking = Tracking(tracking_uri)
-    outcomes = plan(jobs, tracking)
-    todo = [o for o in outcomes if o.action != "skip"]
+    claims = ClaimTable(claims_path(tracking.uri, runs_root))
+    reap(claims, tracking)
+    outcomes = [Outcome(job, "", "pending") for job in jobs]
     threads = max(1, (os.cpu_count() or 1) // max(1, parallel))
-    items = [WorkItem(o.job, o.run_id, o.job.run_dir(runs_root), tracking.uri, backend, threads) for o in todo]
+
+    def make_item(o: Outcome) -> WorkItem:
+        return WorkItem(o.job, o.run_id, o.job.run_dir(runs_root), tracking.uri, backend, threads)
+
     board = _Board(outcomes, runs_root, show_progress)
-    with board.progress:
-        board.update(0)
-        if not todo:
-            pass
-        elif executor == "ray":
-            _run_ray(todo, items, board, address)
-        elif executor == "inline":
-            _run_inline(todo, items, board)
-        else:
-            _run_local(todo, items, board, max(1, parallel), tracking)
-        board.update(0)
+    ex = make_executor(executor, execute, parallel, address)
+    try:
+        with board.progress:
+            board.update(0)
+            _dispatch(outcomes, make_item, ex, tracking, claims, board)
+            board.update(0)
+    finally:
+        ex.close()
+        for o in outcomes:
+            if o.status == "running":  # interrupted (Ctrl-C): the next runner resumes it
+                claims.release(o.job.digest)
+        claims.close()
     return outcomes
 
 

@@ -153,8 +153,11 @@ class Tracking:
     def __init__(self, uri: str | None = None):
         from mlflow.tracking import MlflowClient
 
+        from .claims import serialized_init
+
         self.uri = default_tracking_uri(uri)
         self.client = MlflowClient(self.uri)
+        serialized_init(self.uri, lambda: self.client.search_experiments(max_results=1))
 
     def experiment_id(self, family: str) -> str:
         name = experiment_name(family)
