@@ -104,16 +104,15 @@ def file_lock(path: str | Path) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
-def serialized_init(uri: str, init) -> None:
-    """Call ``init()`` (the first touch of an MLflow store, which runs its schema migrations)
+def serialized_init(uri: str, init):
+    """``init()`` (the first touch of an MLflow store, which runs its schema migrations)
     under a lock file beside an sqlite database, so two processes never migrate one new
     database at once (``sqlite3.OperationalError: duplicate column name``)."""
     if uri.startswith("sqlite:///"):
         db = Path(uri.removeprefix("sqlite:///"))
         with file_lock(db.with_name(db.name + ".init.lock")):
-            init()
-    else:
-        init()
+            return init()
+    return init()
 
 
 class ClaimTable:

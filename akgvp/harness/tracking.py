@@ -156,8 +156,7 @@ class Tracking:
         from .claims import serialized_init
 
         self.uri = default_tracking_uri(uri)
-        self.client = MlflowClient(self.uri)
-        serialized_init(self.uri, lambda: self.client.search_experiments(max_results=1))
+        self.client = serialized_init(self.uri, lambda: MlflowClient(self.uri))  # migrates a new db
 
     def experiment_id(self, family: str) -> str:
         name = experiment_name(family)

@@ -1,0 +1,160 @@
+"""Issue 20: errors that reach the user, runs that cannot be claimed twice, inputs checked where
+they are read. The runner tests use the train/evaluate double of test_harness."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+from test_harness import FAKE, HERE, SPEC, all_runs, fake_evaluate
+
+from akgvp.errors import InputError
+from akgvp.harness.runner import Backend, run_jobs
+from akgvp.harness.tracking import Tracking
+from akgvp.spec import check
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+@pytest.fixture(scope="module")
+def blank_db(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("mlflow") / "empty.db"
+    Tracking(f"sqlite:///{path}").experiment_id("main")
+    return path
+
+
+@pytest.fixture
+def rig(tmp_path: Path, blank_db: Path):
+    """test_harness's two-variant, two-seed spec, an initialised MLflow db and a runs root."""
+    import shutil
+
+    (tmp_path / "spec.yaml").write_text(SPEC)
+    shutil.copy(blank_db, tmp_path / "mlflow.db")
+    return check(tmp_path / "spec.yaml")[1], f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "runs"
+
+
+# ------------------------------------------------------------------ (1) errors cross processes
+
+
+def test_input_error_survives_pickle():
+    e = pickle.loads(pickle.dumps(InputError("f.json", "episodes[0].start", "a state index", 99999)))
+    assert isinstance(e, InputError) and e.field == "episodes[0].start" and e.got == 99999
+    assert str(e) == "f.json: episodes[0].start: expected a state index, got 99999"
+
+
+def bad_input_train(cfg, run_dir, log=None, resume=True):
+    raise InputError(Path(run_dir) / "features", "manifest.json", "a feature store (run `akgvp features build`)", "missing")
+
+
+def test_a_workers_input_error_reaches_the_user_and_its_run_stays_failed(rig):
+    jobs, uri, runs_root = rig
+    out = run_jobs(jobs[:2], runs_root=runs_root, tracking_uri=uri, parallel=2,
+                   backend=Backend(bad_input_train, fake_evaluate), show_progress=False)
+    assert [o.status for o in out] == ["failed", "failed"]
+    for o in out:
+        assert o.error.startswith("InputError: ") and "manifest.json: expected a feature store" in o.error
+        run = Tracking(uri).client.get_run(o.run_id)
+        assert run.info.status == "FAILED"  # not overwritten KILLED
+        assert "expected a feature store" in run.data.tags["akgvp.error"]
+
+
+# ------------------------------------------------------------------ (2) claims
+
+
+RUNNER = """
+import sys
+sys.path.insert(0, {here!r})
+from akgvp.spec import check
+from akgvp.harness.runner import run_jobs
+from test_harness import FAKE
+_, jobs = check({spec!r})
+out = run_jobs(jobs, runs_root={runs!r}, tracking_uri={uri!r}, parallel={parallel}, backend=FAKE, show_progress=False)
+for o in out:
+    print(o.job.variant, o.job.seed, o.action, o.status, o.error, flush=True)
+sys.exit(1 if any(o.status == "failed" for o in out) else 0)
+"""
+
+
+def _runner(tmp_path: Path, uri: str, runs_root: Path, parallel: int, sleep: str) -> subprocess.Popen:
+    script = RUNNER.format(here=str(HERE), spec=str(tmp_path / "spec.yaml"), runs=str(runs_root), uri=uri, parallel=parallel)
+    return subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env={**os.environ, "FAKE_SLEEP": sleep},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+@pytest.mark.slow
+def test_two_runners_on_one_spec_and_a_new_db_finish_each_digest_exactly_once(tmp_path: Path):
+    (tmp_path / "spec.yaml").write_text(SPEC)
+    _, jobs = check(tmp_path / "spec.yaml")
+    uri, runs_root = f"sqlite:///{tmp_path / 'new.db'}", tmp_path / "runs"  # a brand-new db: both migrate it
+    procs = [_runner(tmp_path, uri, runs_root, 1, "0.3") for _ in range(2)]
+    outs = [p.communicate(timeout=240) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    runs = all_runs(uri)
+    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(j.digest for j in jobs)  # one run per digest
+    assert {r.info.status for r in runs} == {"FINISHED"}
+    starts = [line for f in runs_root.glob("*/*/*/calls.log") for line in f.read_text().splitlines()]
+    assert len(starts) == len(jobs) and all(s.endswith(" start 0") for s in starts)  # each trained once
+    trained = [line for o, _ in outs for line in o.splitlines() if " finished" in line]
+    assert len(trained) == len(jobs)  # split between the runners, none twice
+
+
+@pytest.mark.slow
+def test_kill_9_of_one_worker_ends_only_its_run(rig, tmp_path: Path):
+    _, uri, runs_root = rig
+    proc = _runner(tmp_path, uri, runs_root, 2, "1.0")
+    deadline = time.time() + 120
+    logs = lambda: sorted(runs_root.glob("*/*/*/calls.log"))  # noqa: E731
+    while time.time() < deadline and not logs():
+        time.sleep(0.1)
+    assert logs(), "no worker started"
+    victim_dir = logs()[0].parent
+    os.kill(int(logs()[0].read_text().split()[0]), signal.SIGKILL)
+    out, err = proc.communicate(timeout=240)
+    assert proc.returncode == 1, err[-2000:]
+    runs = all_runs(uri)
+    status = sorted(r.info.status for r in runs)
+    assert status == ["FINISHED", "FINISHED", "FINISHED", "KILLED"], out
+    killed = next(r for r in runs if r.info.status == "KILLED")
+    assert "killed by signal SIGKILL" in killed.data.tags["akgvp.error"]
+    assert killed.data.tags["akgvp.digest"][:12] in victim_dir.name
+    assert "killed by signal SIGKILL" in out
+
+
+def test_a_dead_runners_claims_are_reaped_and_queued_runs_are_not_running(rig):
+    from akgvp.harness.claims import ClaimTable, Owner, claim, claims_path, reap
+
+    jobs, uri, runs_root = rig
+    t = Tracking(uri)
+    path = claims_path(uri, runs_root)
+    ghost = ClaimTable(path, Owner(Owner.me().host, 2**22 + 7, 1.0))  # a PID that does not exist
+    action, run_id, _ = claim(ghost, t, jobs[0])
+    assert action == "new" and t.client.get_run(run_id).info.status == "SCHEDULED"  # queued, not RUNNING
+    t.client.update_run(run_id, status="RUNNING")  # as if a worker had started it, then the runner died
+    me = ClaimTable(path)
+    assert [c.digest for c in reap(me, t)] == [jobs[0].digest]
+    run = t.client.get_run(run_id)
+    assert run.info.status == "KILLED" and "died" in run.data.tags["akgvp.error"]
+    assert claim(me, t, jobs[0])[:2] == ("resume", run_id)
+    assert claim(ClaimTable(path, Owner("elsewhere", 1, 1.0)), t, jobs[0])[0] == "busy"
+
+
+# ------------------------------------------------------------------ issue 16 item 4: reuse
+
+
+def test_a_variant_equal_to_a_finished_run_of_another_family_reuses_it(rig, tmp_path: Path):
+    jobs, uri, runs_root = rig
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    (tmp_path / "other.yaml").write_text(SPEC.replace("family: main\ntable: I", "family: pretraining\ntable: III"))
+    _, other = check(tmp_path / "other.yaml")
+    assert other[0].digest == jobs[0].digest
+    out = run_jobs(other[:2], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert [o.action for o in out] == ["reuse", "new"]
+    assert out[0].run_id == Tracking(uri).runs_with_digest("main", jobs[0].digest)[0].info.run_id
+    assert len(list(runs_root.glob("pretraining/*/*/calls.log"))) == 1  # trained only the new one
