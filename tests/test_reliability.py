@@ -158,3 +158,123 @@ def test_a_variant_equal_to_a_finished_run_of_another_family_reuses_it(rig, tmp_
     assert [o.action for o in out] == ["reuse", "new"]
     assert out[0].run_id == Tracking(uri).runs_with_digest("main", jobs[0].digest)[0].info.run_id
     assert len(list(runs_root.glob("pretraining/*/*/calls.log"))) == 1  # trained only the new one
+
+
+# ------------------------------------------------------------------ (3) inputs checked where read
+
+
+@pytest.fixture(scope="module")
+def tiny_built(tiny_world_root):
+    """Episodes, CLIP features and graphs (M = 4) of the tiny world, by the CLIs."""
+    from akgvp.cli import main
+
+    root = str(tiny_world_root)
+    assert main(["episodes", "build", "--profile", "tiny", "--data-root", root]) == 0
+    assert main(["features", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50", "--weights", "random-init"]) == 0
+    assert main(["graph", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50",
+                 "--weights", "random-init", "--zones", "4", "--no-figures"]) == 0
+    return Path(root)
+
+
+def _shadow(src: Path, dst: Path, copy: tuple[str, ...]) -> Path:
+    """``dst``: the tiny world of ``src`` with its folders linked, those named in ``copy`` copied."""
+    import shutil
+
+    base, out = src / "synthetic" / "tiny", dst / "synthetic" / "tiny"
+    out.mkdir(parents=True)
+    for d in base.iterdir():
+        (shutil.copytree(d, out / d.name) if d.name in copy else (out / d.name).symlink_to(d))
+    return dst
+
+
+def _cfg(root: Path, **kw):
+    from akgvp.rl.config import RunConfig
+
+    return RunConfig.model_validate({"profile": "tiny", "data_root": str(root), "encoder": {"weights": "random-init"}, **kw})
+
+
+@pytest.mark.parametrize("change,field,expected", [
+    ({"start": 99999}, "episodes[0].start", "a state index of"),
+    ({"start": -1}, "episodes[0].start", "a state index of"),
+    ({"start": True}, "episodes[0].start", "an integer"),
+    ({"shortest": -6}, "episodes[0].shortest", "the scene's shortest path"),
+    ({"scene": "other"}, "episodes[0]", ""),  # filled in below: another scene of the world
+])
+def test_episode_lists_are_checked_against_the_world_when_evaluation_reads_them(tiny_built, tmp_path, change, field, expected):
+    import json
+
+    from akgvp.rl.context import open_episodes
+
+    root = _shadow(tiny_built, tmp_path / "data", ("episodes",))
+    file = root / "synthetic" / "tiny" / "episodes" / "test.json"
+    data = json.loads(file.read_text())
+    ep = data["episodes"][0]
+    if "scene" in change:  # moved to another scene of the world that is in the list's header
+        change = {"scene": next(n for n in data["header"]["scenes"] if n != ep["scene"])}
+    ep.update(change)
+    file.write_text(json.dumps(data))
+    with pytest.raises(InputError) as e:
+        open_episodes(_cfg(root), "test")
+    assert e.value.file == str(file) and e.value.field.startswith(field) and expected in e.value.expected
+
+
+def test_feature_stores_are_verified_on_load(tiny_built, tmp_path):
+    import numpy as np
+
+    from akgvp.rl.context import open_builder
+    from akgvp.scenes.world import World
+
+    root = _shadow(tiny_built, tmp_path / "data", ("features",))
+    store = next((root / "synthetic" / "tiny" / "features").iterdir())
+    scene = sorted(d for d in store.iterdir() if d.is_dir())[0]
+    world = World.open(root / "synthetic" / "tiny" / "scenes", [scene.name])
+    a = np.load(scene / "image.npy", mmap_mode="r+")
+    a[0, 0, 0, 0] = np.float16(a[0, 0, 0, 0]) + np.float16(1.0)  # one flipped value
+    a.flush()
+    del a
+    with pytest.raises(InputError, match="sha256"):
+        open_builder(_cfg(root), world)
+
+
+def test_graph_files_carry_a_checksum_and_truncation_is_a_clear_error(tiny_built, tmp_path):
+    from akgvp.graph.artifact import load_graphs
+
+    root = _shadow(tiny_built, tmp_path / "data", ("graphs",))
+    gdir = next((root / "synthetic" / "tiny" / "graphs").iterdir())
+    npz = sorted((gdir / "continuous").glob("*.npz"))[0]
+    npz.write_bytes(npz.read_bytes()[:-40])
+    with pytest.raises(InputError) as e:
+        load_graphs(gdir)
+    assert e.value.file == str(npz) and e.value.field == "sha256" and "truncated" in e.value.expected
+
+
+def test_a_checkpoint_of_another_navigator_is_a_clear_error(tmp_path):
+    import torch
+
+    from akgvp.rl.checkpoint import load_checkpoint, load_model_state, save_checkpoint
+
+    path = save_checkpoint(tmp_path / "ck.pt", model=torch.nn.Linear(3, 2), optimizer=None, counters={})
+    with pytest.raises(InputError) as e:
+        load_model_state(torch.nn.GRU(3, 2), load_checkpoint(path), path, "baseline")
+    assert e.value.file == str(path) and e.value.field == "model" and "navigator baseline" in e.value.expected
+
+
+def test_a_truncated_savn_hdf5_is_a_clear_error_and_writes_no_feature_store(tmp_path):
+    import h5py
+    import numpy as np
+
+    from akgvp.scenes.savn.features import FEATURE_FILE, write_feature_store
+
+    class World:
+        scenes = [type("S", (), {"name": "FloorPlan1", "n_states": 1})()]
+
+    folder = tmp_path / "FloorPlan1"
+    folder.mkdir()
+    with h5py.File(folder / FEATURE_FILE, "w") as f:
+        f["0.00|0.00|0|0"] = np.zeros((1, 2048, 7, 7), dtype=np.float32)
+    data = (folder / FEATURE_FILE).read_bytes()
+    (folder / FEATURE_FILE).write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError) as e:
+        write_feature_store(World(), {"FloorPlan1": folder}, None, tmp_path / "store", progress=False)
+    assert e.value.file == str(folder / FEATURE_FILE) and "truncated" in e.value.expected
+    assert not (tmp_path / "store").exists()

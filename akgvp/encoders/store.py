@@ -56,6 +56,16 @@ def sha256_array(a: np.ndarray, rows: int = 256) -> str:
     return h.hexdigest()
 
 
+def verify_array(a: np.ndarray, rows: int = 256) -> tuple[str, bool]:
+    """sha256 (as :func:`sha256_array`) and whether every value is finite, in one pass over ``a``."""
+    h, finite = hashlib.sha256(), True
+    for i in range(0, max(len(a), 1), rows):
+        chunk = np.ascontiguousarray(a[i : i + rows])
+        h.update(chunk.data)
+        finite = finite and bool(np.isfinite(chunk).all())
+    return h.hexdigest(), finite
+
+
 def read_json(path: Path) -> dict | None:
     try:
         obj = json.loads(path.read_text())
@@ -246,8 +256,12 @@ def _open_scene(store_dir: Path, scene: Scene, encoder: dict, verify: bool) -> S
     if m.get("encoder") != encoder:
         raise InputError(mfile, "encoder", f"the store's encoder {encoder.get('tag')} ({hint})", (m.get("encoder") or {}).get("tag"))
     image = _load_npy(out / IMAGE, "image", "float16", m.get("shape", []), mmap=True)
-    if verify and sha256_array(image) != m.get("sha256"):
-        raise InputError(out / IMAGE, "sha256", f"{m.get('sha256')} from manifest.json (corrupt: delete {out} and {hint})", "a different content hash")
+    if verify:
+        sha, finite = verify_array(image)
+        if sha != m.get("sha256"):
+            raise InputError(out / IMAGE, "sha256", f"{m.get('sha256')} from manifest.json (corrupt: delete {out} and {hint})", "a different content hash")
+        if not finite:
+            raise InputError(out / IMAGE, "image", f"finite features (NaN or inf found: delete {out} and {hint})", "non-finite values")
     return SceneFeatures(scene.name, image, m, out)
 
 
@@ -261,11 +275,13 @@ class FeatureStore:
         self._by_name = {s.name: s for s in scenes}
 
     @classmethod
-    def open(cls, store_dir: str | Path, world: World, verify: bool = False) -> FeatureStore:
+    def open(cls, store_dir: str | Path, world: World, verify: bool = True) -> FeatureStore:
         """Validate every scene of ``world`` against its manifest and memory-map its features.
 
-        Cheap checks always (manifest present, scene digest, encoder, shape, dtype, file length);
-        ``verify=True`` also compares every array's sha256 (reads all bytes).
+        Cheap checks always (manifest present, scene digest, encoder, shape, dtype, file length,
+        objects sha256 and finiteness); ``verify=True`` (the default: every run's train and
+        evaluation open it so) also compares every image array's sha256 and checks it is finite,
+        in one pass that reads all bytes (``benchmarks/verify_cost.py`` measures what it costs).
         """
         store_dir = Path(store_dir)
         manifest = read_json(store_dir / MANIFEST)
@@ -273,8 +289,11 @@ class FeatureStore:
             raise InputError(store_dir / MANIFEST, "manifest.json", "a feature store (run `akgvp features build`)", "missing or unreadable")
         entry = manifest.get("objects") or {}
         objects = _load_npy(store_dir / OBJECTS, "objects", "float32", entry.get("shape", []), mmap=False)
-        if sha256_array(objects) != entry.get("sha256"):
+        sha, finite = verify_array(objects)
+        if sha != entry.get("sha256"):
             raise InputError(store_dir / OBJECTS, "sha256", f"{entry.get('sha256')} from manifest.json", "a different content hash")
+        if not finite:
+            raise InputError(store_dir / OBJECTS, "objects", "finite object features", "NaN or inf")
         scenes = [_open_scene(store_dir, s, manifest.get("encoder"), verify) for s in world.scenes]
         shape = manifest.get("image_shape")
         for sf in scenes:

@@ -74,8 +74,16 @@ def write_episodes(path: str | Path, episodes: list[Episode], header: dict) -> N
     atomic_write_json(path, {"header": header, "episodes": [asdict(e) for e in episodes]})
 
 
+def _int_field(path: Path, i: int, e: dict, key: str) -> int:
+    v = e[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise InputError(path, f"episodes[{i}].{key}", "an integer", v)
+    return v
+
+
 def load_episodes(path: str | Path, scenes: dict[str, Scene] | None = None) -> list[Episode]:
-    """Read an episode list; with ``scenes``, check each episode against its scene."""
+    """Read an episode list; with ``scenes`` (name -> scene of the world it is evaluated in),
+    check each episode against its scene (:func:`check_episodes`)."""
     path = Path(path)
     data = read_json(path, "an episode list (run `akgvp episodes build`)")
     if not isinstance(data.get("episodes"), list):
@@ -86,11 +94,27 @@ def load_episodes(path: str | Path, scenes: dict[str, Scene] | None = None) -> l
             raise InputError(path, f"episodes[{i}]", "keys scene, target, start, shortest", e)
         if e["target"] not in CATEGORY_INDEX:
             raise InputError(path, f"episodes[{i}].target", "one of the 22 goal categories", e["target"])
-        ep = Episode(str(e["scene"]), e["target"], int(e["start"]), int(e["shortest"]))
-        if scenes is not None:
-            _check_episode(path, i, ep, scenes)
-        out.append(ep)
+        if not isinstance(e["scene"], str):
+            raise InputError(path, f"episodes[{i}].scene", "a scene name", e["scene"])
+        out.append(Episode(e["scene"], e["target"], _int_field(path, i, e, "start"), _int_field(path, i, e, "shortest")))
+    if scenes is not None:
+        check_episodes(path, out, scenes, data.get("header"))
     return out
+
+
+def check_episodes(path: Path, episodes: list[Episode], scenes: dict[str, Scene], header: dict | None = None) -> None:
+    """Each episode against the world it runs in: its scene exists (with the digest the list was
+    drawn from, when the header records it), its start is a horizon-0 state of that scene from
+    which the target is reachable and not yet visible, and ``shortest`` is the scene's L*."""
+    digests = (header or {}).get("scenes") if isinstance(header, dict) else None
+    for i, ep in enumerate(episodes):
+        _check_episode(path, i, ep, scenes)
+        if isinstance(digests, dict):
+            if ep.scene not in digests:
+                raise InputError(path, f"episodes[{i}].scene", f"one of the scenes of header.scenes {sorted(digests)}", ep.scene)
+            if digests[ep.scene] != scenes[ep.scene].digest:
+                raise InputError(path, f"header.scenes.{ep.scene}", f"{scenes[ep.scene].digest}, the scene's current digest "
+                                 "(the scene changed since the list was drawn: rerun `akgvp episodes build`)", digests[ep.scene])
 
 
 def _check_episode(path: Path, i: int, ep: Episode, scenes: dict[str, Scene]) -> None:
@@ -98,6 +122,11 @@ def _check_episode(path: Path, i: int, ep: Episode, scenes: dict[str, Scene]) ->
         raise InputError(path, f"episodes[{i}].scene", f"one of the world's scenes {sorted(scenes)}", ep.scene)
     scene = scenes[ep.scene]
     if not 0 <= ep.start < scene.n_states:
-        raise InputError(path, f"episodes[{i}].start", f"a state index in [0, {scene.n_states})", ep.start)
-    if int(scene.distances[ep.start, CATEGORY_INDEX[ep.target]]) != ep.shortest:
-        raise InputError(path, f"episodes[{i}].shortest", "the scene's shortest path (stale episode list?)", ep.shortest)
+        raise InputError(path, f"episodes[{i}].start", f"a state index of {ep.scene} in [0, {scene.n_states})", ep.start)
+    c = CATEGORY_INDEX[ep.target]
+    d = float(scene.distances[ep.start, c])
+    if split_state(np.array([ep.start]))[2][0] != 0 or not 0 < d < np.inf:
+        raise InputError(path, f"episodes[{i}].start", f"a horizon-0 state of {ep.scene} from which {ep.target} is reachable "
+                         "and not yet visible (is the episode in the right scene?)", ep.start)
+    if int(d) != ep.shortest:
+        raise InputError(path, f"episodes[{i}].shortest", f"{int(d)}, the scene's shortest path to {ep.target} (stale episode list?)", ep.shortest)

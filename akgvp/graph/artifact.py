@@ -2,12 +2,15 @@
 
 Layout: ``<dir>/<kind>/manifest.json`` and ``<dir>/<kind>/<room_type>.npz`` (arrays ``nodes``
 (M, D) float32, ``edges`` (M, M) float32), ``kind`` = ``continuous`` (paper) or ``discrete``
-(HOZ). Each kind folder is written atomically; loading uses ``allow_pickle=False``.
+(HOZ). Each kind folder is written atomically; the manifest records each file's sha256, checked
+on load (with ``allow_pickle=False``), so a truncated or altered file is a clear error.
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,7 +21,7 @@ from ..errors import InputError
 from ..io import atomic_dir, atomic_write_bytes, atomic_write_json, read_json
 
 FORMAT = "akgvp-graph"
-VERSION = 1
+VERSION = 2  # 2: sha256 of every .npz in the manifest
 KINDS = ("continuous", "discrete")
 
 
@@ -61,8 +64,10 @@ def save_graphs(directory: str | Path, graphs: dict[str, KnowledgeGraph], kind: 
     manifest = {"format": FORMAT, "version": VERSION, "kind": kind, **(common or {}), "room_types": {}}
     with atomic_dir(out) as tmp:
         for rt, kg in graphs.items():
-            atomic_write_bytes(tmp / f"{rt}.npz", _npz_bytes(kg))
-            manifest["room_types"][rt] = {**kg.manifest, "file": f"{rt}.npz", "zones": kg.n_zones, "dim": kg.dim}
+            data = _npz_bytes(kg)
+            atomic_write_bytes(tmp / f"{rt}.npz", data)
+            manifest["room_types"][rt] = {**kg.manifest, "file": f"{rt}.npz", "zones": kg.n_zones, "dim": kg.dim,
+                                          "sha256": hashlib.sha256(data).hexdigest()}
         atomic_write_json(tmp / "manifest.json", manifest)
     return out
 
@@ -74,7 +79,7 @@ def read_manifest(directory: str | Path, kind: str = "continuous") -> dict:
     if manifest.get("format") != FORMAT:
         raise InputError(file, "format", repr(FORMAT), manifest.get("format"))
     if manifest.get("version") != VERSION:
-        raise InputError(file, "version", str(VERSION), manifest.get("version"))
+        raise InputError(file, "version", f"{VERSION} (an older artifact: rerun `akgvp graph build`)", manifest.get("version"))
     if not isinstance(manifest.get("room_types"), dict):
         raise InputError(file, "room_types", "an object of room type -> entry", manifest.get("room_types"))
     return manifest
@@ -85,9 +90,16 @@ def _load_one(folder: Path, rt: str, entry: dict, common: dict) -> KnowledgeGrap
         raise InputError(folder / "manifest.json", f"room_types.{rt}", f"one of {ROOM_TYPES}", rt)
     file = folder / str(entry.get("file", f"{rt}.npz"))
     try:
-        with np.load(file, allow_pickle=False) as z:
+        data = file.read_bytes()
+    except OSError as e:
+        raise InputError(file, "file", "the graph file the manifest lists (rerun `akgvp graph build`)", e.strerror) from None
+    if hashlib.sha256(data).hexdigest() != entry.get("sha256"):
+        raise InputError(file, "sha256", f"{entry.get('sha256')} from manifest.json (truncated or altered: rerun `akgvp graph build`)",
+                         "a different content hash")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
             nodes, edges = np.asarray(z["nodes"]), np.asarray(z["edges"])
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise InputError(file, "nodes/edges", "an npz with float32 arrays nodes and edges", str(e)) from None
     m = nodes.shape[0] if nodes.ndim == 2 else -1
     if nodes.dtype != np.float32 or edges.dtype != np.float32 or m < 1 or edges.shape != (m, m):

@@ -70,3 +70,15 @@ def load_checkpoint(path: str | Path) -> dict:
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InputError(path, "format", FORMAT, data.get("format") if isinstance(data, dict) else type(data).__name__)
     return data
+
+
+def load_model_state(model: torch.nn.Module, ckpt: dict, path: str | Path, navigator: str = "") -> None:
+    """``model.load_state_dict(ckpt["model"])``; a checkpoint of another navigator (or of other
+    shapes) is an :class:`InputError` naming the file and the first keys that do not fit."""
+    try:
+        model.load_state_dict(ckpt["model"])
+    except (RuntimeError, KeyError, TypeError) as e:
+        msg = str(e).splitlines()
+        detail = "; ".join(line.strip() for line in msg[1:4]) or (msg[0] if msg else type(e).__name__)
+        raise InputError(path, "model", f"a checkpoint of the navigator {navigator or type(model).__name__} with its shapes "
+                         "(was it trained by another navigator or config?)", detail[:400]) from None

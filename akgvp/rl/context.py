@@ -17,8 +17,9 @@ from pathlib import Path
 
 import torch
 
-from ..envs.episodes import SPLIT_FILES, Episode, load_episodes
+from ..envs.episodes import SPLIT_FILES, Episode, check_episodes, load_episodes
 from ..errors import InputError
+from ..io import read_json
 from ..paths import WorldPaths, world_paths
 from ..policy.akgvp import MissingArtifact
 from ..policy.base import InputDims, Navigator, create_navigator
@@ -107,9 +108,11 @@ def open_training(cfg: RunConfig) -> TrainingContext:
 def open_episodes(cfg: RunConfig, split: str) -> tuple[list[Episode], World, ObservationBuilder]:
     """The fixed episode list ``split`` (val | test | zeroshot-test), its world and builder."""
     paths = run_paths(cfg)
-    episodes = load_episodes(Path(paths.episodes) / SPLIT_FILES[split])
+    file = Path(paths.episodes) / SPLIT_FILES[split]
+    episodes = load_episodes(file)
     names = list(dict.fromkeys(e.scene for e in episodes))
     world = World.open(paths.scenes, names)
+    check_episodes(file, episodes, {s.name: s for s in world.scenes}, read_json(file, "an episode list").get("header"))
     return episodes, world, open_builder(cfg, world)
 
 

@@ -29,7 +29,7 @@ from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
 from ..seeding import rng
 from .a3c import _autocast, torch_threads
-from .checkpoint import load_checkpoint
+from .checkpoint import load_checkpoint, load_model_state
 from .config import EvalConfig, RunConfig
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
@@ -189,7 +189,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
 
     ckpt = load_checkpoint(checkpoint)
     model = open_training(cfg).make_navigator()
-    model.load_state_dict(ckpt["model"])
+    load_model_state(model, ckpt, checkpoint, cfg.navigator.name)
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     with torch_threads(cfg.train.threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,

@@ -26,7 +26,7 @@ from ..errors import InputError
 from ..io import atomic_write_json
 from ..seeding import seed_everything
 from .a3c import Learner, SharedAdam, torch_threads, worker_main
-from .checkpoint import load_checkpoint, save_checkpoint, set_rng_states
+from .checkpoint import load_checkpoint, load_model_state, save_checkpoint, set_rng_states
 from .config import RunConfig
 from .context import open_episodes, open_training
 from .evaluate import metrics_of, run_episodes
@@ -109,7 +109,7 @@ def _check_resume_config(run_dir: Path, cfg: RunConfig) -> None:
 
 def _restore(path: Path, shared, optimizer) -> _Progress:
     ckpt = load_checkpoint(path)
-    shared.load_state_dict(ckpt["model"])
+    load_model_state(shared, ckpt, path)
     optimizer.load_state_dict(ckpt["optimizer"])
     set_rng_states(ckpt["rng"])
     extra = ckpt["extra"]

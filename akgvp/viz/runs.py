@@ -114,7 +114,7 @@ def _object_features(cfg: RunConfig, world: World, kind: str) -> np.ndarray | No
     from ..rl.context import encoder_tag, run_paths
 
     folder = run_paths(cfg).features(encoder_tag(cfg))
-    return np.asarray(FeatureStore.open(folder, world).object_features, dtype=np.float32) if folder.is_dir() else None
+    return np.asarray(FeatureStore.open(folder, world, verify=False).object_features, dtype=np.float32) if folder.is_dir() else None
 
 
 def scene_zones(cfg: RunConfig, world: World, scene: Scene, smap) -> ZoneLayout | None:

@@ -11,12 +11,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from ...errors import InputError
 from ..contract import Scene
-from .format import parse_state
+from .format import parse_state, read_hdf5
 
 FEATURE_FILE = "clip_featuremap.hdf5"
 #: The CLIP RN50 map of the public file: 2048 channels on a 7 x 7 grid.
@@ -33,7 +32,7 @@ def read_savn_features(folder: str | Path, scene: Scene, file_name: str = FEATUR
     file = Path(folder) / file_name
     if not file.is_file():
         raise InputError(file, file_name, "an hdf5 file of one feature map per state key", "missing")
-    with h5py.File(file, "r") as f:
+    with read_hdf5(file, "an hdf5 file of one feature map per state key") as f:
         raw = {parse_state(k, file, k): k for k in f}
         out = None
         for s in range(scene.n_states):
@@ -68,7 +67,12 @@ def write_feature_store(world, folders: dict[str, Path], encoder, store_dir: str
     from ...io import atomic_write_json
 
     store_dir = Path(store_dir)
-    store.write_objects(encoder, store_dir)
+    for scene in world.scenes:  # every file opens before anything is written
+        file = Path(folders[scene.name]) / file_name
+        if not file.is_file():
+            raise InputError(file, file_name, "an hdf5 file of one feature map per state key", "missing")
+        with read_hdf5(file, "an hdf5 file of one feature map per state key"):
+            pass
     status = {}
     for scene in tqdm(world.scenes, desc="savn features", unit="scene", disable=not progress):
         out = store_dir / scene.name
@@ -86,6 +90,7 @@ def write_feature_store(world, folders: dict[str, Path], encoder, store_dir: str
         atomic_write_json(out / store.MANIFEST, {**key, "sha256": store.sha256_array(image),
                                                   "built_states": scene.n_states, "compute": f"precomputed:{file_name}"})
         status[scene.name] = "written"
+    store.write_objects(encoder, store_dir)  # the store's manifest last: complete only now
     return status
 
 

@@ -18,8 +18,10 @@ code ignores; with it, ``import_savn(export_savn(scene))`` gives back the same s
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
+from collections.abc import Iterator
 from pathlib import Path
 
 import h5py
@@ -217,12 +219,23 @@ def _visibility(file: Path, state_of: dict, graph_nodes: set):
     return objects, [sorted(set(v)) for v in visible], dropped
 
 
+@contextlib.contextmanager
+def read_hdf5(file: Path, what: str) -> Iterator[h5py.File]:
+    """``h5py.File(file, "r")`` for the ``with`` block; a file h5py cannot open or read (truncated,
+    not hdf5, a damaged dataset) is an :class:`InputError` naming it and ``what`` it should be."""
+    try:
+        with h5py.File(file, "r") as f:
+            yield f
+    except (OSError, KeyError, RuntimeError) as e:
+        raise InputError(file, file.name, f"{what} readable by h5py (truncated or corrupt?)", str(e).split("(")[0].strip() or type(e).__name__) from None
+
+
 def _frames(folder: Path, state_of: dict, scratch: Path | None) -> np.ndarray:
     """``(N, H, W, 3)`` uint8 frames of images.hdf5 in state order (a memory map under ``scratch``)."""
     file = folder / IMAGES_FILE
     if not file.is_file():
         raise InputError(file, IMAGES_FILE, "an hdf5 file of one (H, W, 3) uint8 frame per state", "missing")
-    with h5py.File(file, "r") as f:
+    with read_hdf5(file, "an hdf5 file of one (H, W, 3) uint8 frame per state") as f:
         raw = {parse_state(k, file, k): k for k in f}
         order = sorted(state_of, key=state_of.get)
         shape = None
