@@ -43,7 +43,7 @@ class _Model(BaseModel):
 class SearchParam(_Model):
     """One hyperparameter Optuna may tune (``akgvp sweep``)."""
 
-    path: str = Field(description="Dotted RunConfig field path, e.g. 'train.lr' or 'graph.zones'.")
+    path: str = Field(description="Dotted RunConfig field path, e.g. 'train.lr' or 'train.entropy_coef'.")
     kind: Literal["float", "int", "categorical"] = Field(description="Optuna distribution type.")
     low: float | None = Field(None, description="Lower bound (float/int).")
     high: float | None = Field(None, description="Upper bound (float/int).")

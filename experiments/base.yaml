@@ -1,7 +1,6 @@
 # The base RunConfig (akgvp/rl/config.py) every spec starts from. Only what differs from the
 # RunConfig defaults is written here; the specs add their rows' overrides on top.
 encoder: {name: clip-rn50, frozen: true}
-graph: {zones: 8, epsilon: 0.5}
 navigator: {name: akgvp-base}
 train: {lr: 1.0e-4, gamma: 0.99, gae_tau: 1.0, entropy_coef: 0.01, value_coef: 0.5, grad_clip: 100.0}
 eval: {episodes: test, max_steps: 100, max_steps_living_room: 200}

@@ -21,6 +21,7 @@ import pytest
 from akgvp.harness.runner import Backend, run_jobs
 from akgvp.harness.tracking import Tracking, experiment_name
 from akgvp.io import atomic_write_json
+from akgvp.provenance import identify
 from akgvp.rl.evaluate import EvalResult
 from akgvp.rl.train import TrainResult
 from akgvp.spec import check
@@ -112,7 +113,7 @@ def test_runs_are_logged_and_a_rerun_skips_them(setup, capsys):
     r = by_name["Table I | Beta | seed 1"]
     assert r.info.status == "FINISHED"
     assert r.data.params["train.total_steps"] == "40" and r.data.params["variant"] == "Beta"
-    assert r.data.tags["akgvp.digest"] == jobs[3].digest and r.data.tags["akgvp.profile"] == "tiny"
+    assert r.data.tags["akgvp.digest"] == identify(jobs[3]).digest and r.data.tags["akgvp.profile"] == "tiny"
     assert "RANDOM-INIT" in r.data.tags["akgvp.warning"]
     assert r.data.tags["akgvp.weights_stamp"] == "clip-rn50-tiny@random-init"
     assert r.data.tags["akgvp.git_commit"] != ""
@@ -195,7 +196,7 @@ def test_kill_9_midway_then_rerun_no_duplicate_no_loss(setup, tmp_path: Path):
     runs = all_runs(uri)
     assert len(runs) == len(jobs)  # none duplicated, none lost
     assert {r.info.status for r in runs} == {"FINISHED"}
-    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(j.digest for j in jobs)
+    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(identify(j).digest for j in jobs)
     assert interrupted <= {o.run_id for o in out if o.action == "resume"}
     for r in runs:  # resumed runs continue their curves: every chunk once at least, the last at 40
         steps = {m.step for m in Tracking(uri).client.get_metric_history(r.info.run_id, "train_reward")}
@@ -241,7 +242,7 @@ sweep:
   intermediate: val_SR
   params:
     - {path: train.lr, kind: float, low: 1.0e-6, high: 1.0e-2, log: true}
-    - {path: graph.zones, kind: int, low: 4, high: 12}
+    - {path: train.rollout, kind: int, low: 4, high: 12}
 """
 
 
@@ -257,7 +258,7 @@ def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
     study = sweep(spec, tmp_path / "sweep.yaml", 6, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
                   tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
     assert len(study.trials) == 6
-    assert set(study.best_params) == {"train.lr", "graph.zones"}
+    assert set(study.best_params) == {"train.lr", "train.rollout"}
     assert study.best_value == pytest.approx(_score_of(study.best_params["train.lr"]))
     runs = {r.data.tags["akgvp.optuna_trial"]: r for r in all_runs(uri, "main-sweep")}
     assert len(runs) == 6

@@ -18,6 +18,7 @@ from test_harness import FAKE, HERE, SPEC, all_runs, fake_evaluate
 from akgvp.errors import InputError
 from akgvp.harness.runner import Backend, run_jobs
 from akgvp.harness.tracking import Tracking
+from akgvp.provenance import identify
 from akgvp.spec import check
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -97,7 +98,7 @@ def test_two_runners_on_one_spec_and_a_new_db_finish_each_digest_exactly_once(tm
     outs = [p.communicate(timeout=240) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     runs = all_runs(uri)
-    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(j.digest for j in jobs)  # one run per digest
+    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(identify(j).digest for j in jobs)  # one per digest
     assert {r.info.status for r in runs} == {"FINISHED"}
     starts = [line for f in runs_root.glob("*/*/*/calls.log") for line in f.read_text().splitlines()]
     assert len(starts) == len(jobs) and all(s.endswith(" start 0") for s in starts)  # each trained once
@@ -134,6 +135,7 @@ def test_a_dead_runners_claims_are_reaped_and_queued_runs_are_not_running(rig):
     t = Tracking(uri)
     path = claims_path(uri, runs_root)
     ghost = ClaimTable(path, Owner(Owner.me().host, 2**22 + 7, 1.0))  # a PID that does not exist
+    jobs = [identify(j) for j in jobs]
     action, run_id, _ = claim(ghost, t, jobs[0])
     assert action == "new" and t.client.get_run(run_id).info.status == "SCHEDULED"  # queued, not RUNNING
     t.client.update_run(run_id, status="RUNNING")  # as if a worker had started it, then the runner died
@@ -153,10 +155,10 @@ def test_a_variant_equal_to_a_finished_run_of_another_family_reuses_it(rig, tmp_
     run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
     (tmp_path / "other.yaml").write_text(SPEC.replace("family: main\ntable: I", "family: pretraining\ntable: III"))
     _, other = check(tmp_path / "other.yaml")
-    assert other[0].digest == jobs[0].digest
+    assert identify(other[0]).digest == identify(jobs[0]).digest
     out = run_jobs(other[:2], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
     assert [o.action for o in out] == ["reuse", "new"]
-    assert out[0].run_id == Tracking(uri).runs_with_digest("main", jobs[0].digest)[0].info.run_id
+    assert out[0].run_id == Tracking(uri).runs_with_digest("main", identify(jobs[0]).digest)[0].info.run_id
     assert len(list(runs_root.glob("pretraining/*/*/calls.log"))) == 1  # trained only the new one
 
 
@@ -278,3 +280,82 @@ def test_a_truncated_savn_hdf5_is_a_clear_error_and_writes_no_feature_store(tmp_
         write_feature_store(World(), {"FloorPlan1": folder}, None, tmp_path / "store", progress=False)
     assert e.value.file == str(folder / FEATURE_FILE) and "truncated" in e.value.expected
     assert not (tmp_path / "store").exists()
+
+
+# ------------------------------------------------------------------ (5) provenance, (8) environment
+
+
+def test_the_run_identity_covers_graph_features_and_episodes(tiny_built, tmp_path):
+    import json
+
+    from akgvp.provenance import data_identity
+
+    root = _shadow(tiny_built, tmp_path / "data", ("graphs", "features", "episodes"))
+    (tmp_path / "spec.yaml").write_text(SPEC.replace("profile: tiny", f"profile: tiny\ndefaults: {{data_root: {root}}}"))
+    job = check(tmp_path / "spec.yaml")[1][2]  # Beta: akgvp-base reads graphs
+    base = identify(job).digest
+    data = data_identity(job.cfg)
+    assert data["graph.zones"] == "4" and data["graph.epsilon"] == "0.5" and data["features.compute"] in ("fp32", "bf16")
+    tiny = root / "synthetic" / "tiny"
+    seen = {base}
+    gman = next((tiny / "graphs").iterdir()) / "continuous" / "manifest.json"
+    m = json.loads(gman.read_text())
+    m["epsilon"] = 0.75  # a rebuilt graph
+    gman.write_text(json.dumps(m))
+    seen.add(identify(job).digest)
+    sman = sorted((next((tiny / "features").iterdir())).glob("*/manifest.json"))[0]
+    m = json.loads(sman.read_text())
+    m["compute"] = "bf16" if m["compute"] == "fp32" else "fp32"  # the same store in the other compute mode
+    sman.write_text(json.dumps(m))
+    seen.add(identify(job).digest)
+    ep = tiny / "episodes" / "test.json"
+    ep.write_text(ep.read_text().replace('"seed": 0', '"seed": 1'))
+    seen.add(identify(job).digest)
+    assert len(seen) == 4 and identify(identify(job)).digest == identify(job).digest
+
+
+def test_graph_settings_are_not_a_runconfig_field_that_nobody_reads(tmp_path):
+    from akgvp.rl.config import RunConfig
+
+    assert "graph" not in RunConfig.model_fields
+    (tmp_path / "s.yaml").write_text(SPEC.replace("variants:", "defaults: {graph: {zones: 8}}\nvariants:"))
+    with pytest.raises(InputError, match="defaults"):
+        check(tmp_path / "s.yaml")
+
+
+def test_git_commit_works_outside_the_repository_folder(tmp_path, monkeypatch):
+    from akgvp.harness.tracking import git_commit
+
+    monkeypatch.chdir(tmp_path)
+    head = git_commit()
+    assert head != "unknown" and len(head.split("+")[0]) == 40
+
+
+def test_runs_record_the_compute_environment_and_a_mixed_table_says_so(rig, tmp_path):
+    from akgvp.harness import tables as T
+    from akgvp.spec import load_spec
+
+    jobs, uri, runs_root = rig
+    run_jobs(jobs[:2], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    t = Tracking(uri)
+    runs = all_runs(uri)
+    tags = runs[0].data.tags
+    assert tags["akgvp.env.cpu"] and tags["akgvp.env.torch"] and "akgvp.env.isa" in tags and "fp32" in tags["akgvp.env.dtypes"]
+    spec = load_spec(tmp_path / "spec.yaml")
+    assert "MIXED" not in T.build(spec, jobs, uri).provenance["compute"]
+    t.client.set_tag(runs[0].info.run_id, "akgvp.env.cpu", "Some Other CPU")
+    assert "MIXED" in T.build(spec, jobs, uri).provenance["compute"]
+
+
+def test_a_reused_run_is_named_in_the_table(rig, tmp_path):
+    from akgvp.harness import tables as T
+    from akgvp.spec import load_spec
+
+    jobs, uri, runs_root = rig
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    (tmp_path / "other.yaml").write_text(SPEC.replace("family: main\ntable: I", "family: pretraining\ntable: III"))
+    _, other = check(tmp_path / "other.yaml")
+    run_jobs(other[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    table = T.build(load_spec(tmp_path / "other.yaml"), other, uri)
+    assert "1 reused from family main" in table.provenance["runs"] and "Alpha" in table.provenance["runs"]
+    assert table.stats.loc[0, "n"] == 1

@@ -14,6 +14,7 @@ import pytest
 
 from akgvp.harness import tables as T
 from akgvp.harness.tracking import Tracking
+from akgvp.provenance import identify
 from akgvp.spec import check, expand, with_overrides
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -47,6 +48,7 @@ def test_paper_numbers_are_the_papers():
 
 
 def _log(tracking: Tracking, job, metrics: dict[str, float] | None, status: str = "FINISHED") -> None:
+    job = identify(job)  # as the runner logs it: the digest covers the data read
     _, run_id = tracking.claim(job)
     tr = tracking.tracker(run_id)
     tr.start(job)

@@ -28,12 +28,14 @@ def _matrix_args(p: argparse.ArgumentParser) -> None:
 
 def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJob]]:
     """Check the spec file, apply the command-line switches, expand it into runs."""
+    from ..provenance import identify
+
     spec, _ = check(path)
     weights = {k: v for k, v in {"clip-rn50": args.weights, "imagenet-rn50": args.imagenet_weights}.items() if v}
     spec = with_overrides(spec, profile=args.profile, world=args.world, weights=weights, seeds=args.seeds,
                           variants=args.variant, data_root=args.data_root,
                           encoder_scale=args.encoder_scale, detector=args.detector, file=path)
-    return spec, expand(spec, path)
+    return spec, [identify(j) for j in expand(spec, path)]
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -256,9 +256,11 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
     runners on one store run each digest once."""
     import os
 
+    from ..provenance import identify
     from .claims import ClaimTable, claims_path, reap
     from .dispatch import make_executor
 
+    jobs = [identify(j) for j in jobs]  # the digest covers the data each run reads
     runs_root = Path(runs_root).resolve()
     tracking = Tracking(tracking_uri)
     claims = ClaimTable(claims_path(tracking.uri, runs_root))

@@ -55,16 +55,30 @@ def ref_cell(ref: list | None) -> str:
 
 
 def load_runs(uri: str, spec: ExperimentSpec, jobs: list[RunJob]) -> pd.DataFrame:
-    """FINISHED runs of the spec's family whose digest is one of ``jobs`` (mlflow.search_runs)."""
+    """FINISHED runs whose digest (data included, :func:`akgvp.provenance.identify`) is one of
+    ``jobs``: the spec's family first, then a run of another family with the same digest (the
+    runner reused it; column ``reused_from`` names that family)."""
     import mlflow
 
+    from ..provenance import identify
+    from .claims import FAMILIES
+
     mlflow.set_tracking_uri(uri)
-    df = mlflow.search_runs(experiment_names=[experiment_name(spec.family)],
-                            filter_string="attributes.status = 'FINISHED'", output_format="pandas")
     col = f"tags.{TAG}digest"
-    if df.empty or col not in df:
-        return pd.DataFrame(columns=["run_id", col])
-    return df[df[col].isin({j.digest for j in jobs})].drop_duplicates(col)
+    digests = {identify(j).digest: j for j in jobs}
+    frames = []
+    for fam in [spec.family, *(f for f in FAMILIES if f != spec.family)]:
+        df = mlflow.search_runs(experiment_names=[experiment_name(fam)], filter_string="attributes.status = 'FINISHED'",
+                                output_format="pandas")
+        if not df.empty and col in df:
+            df = df[df[col].isin(digests)].copy()
+            df["reused_from"] = "" if fam == spec.family else fam
+            frames.append(df)
+    if not frames:
+        return pd.DataFrame(columns=["run_id", col, "reused_from"])
+    df = pd.concat(frames, ignore_index=True).drop_duplicates(col)
+    df[f"tags.{TAG}variant"] = [digests[d].variant for d in df[col]]  # this table's row, also for reused runs
+    return df
 
 
 @dataclass
@@ -124,6 +138,26 @@ def _distinct(runs: pd.DataFrame, tag: str) -> str:
     return ", ".join(sorted({str(x) for x in runs[col].dropna()}))
 
 
+def _reused(runs: pd.DataFrame) -> str:
+    if "reused_from" not in runs or not (runs["reused_from"] != "").any():
+        return ""
+    sub = runs[runs["reused_from"] != ""]
+    fams = ", ".join(sorted(set(sub["reused_from"])))
+    rows = ", ".join(sorted(set(sub[f"tags.{TAG}variant"])))
+    return f"; {len(sub)} reused from family {fams} (same RunConfig x seed and data: {rows})"
+
+
+def _environment(runs: pd.DataFrame) -> str:
+    """The CPU / ISA / torch / BLAS / dtypes of the runs; MIXED when they differ."""
+    keys = ("env.cpu", "env.isa", "env.torch", "env.blas", "data.features.compute", "env.dtypes")
+    cols = [f"tags.{TAG}{k}" for k in keys]
+    if runs.empty or not any(c in runs for c in cols):
+        return "—"
+    combos = {tuple(str(r.get(c, "?")) for c in cols) for _, r in runs.iterrows()}
+    text = " | ".join("; ".join(f"{k.split('.')[-1]}: {v}" for k, v in zip(keys, c, strict=True)) for c in sorted(combos))
+    return ("** MIXED compute environments (numbers may differ by machine): " + text + " **") if len(combos) > 1 else text
+
+
 def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> dict[str, str]:
     """What the header states: world, weights, profile, budget, seeds, commit, runs found."""
     weights = _distinct(runs, "weights_stamp")
@@ -135,7 +169,8 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
         "encoder": ", ".join(sorted({f"{j.cfg.encoder.name} ({j.cfg.encoder.resolved_scale(j.cfg.profile)} scale)" for j in jobs})),
         "detector": ", ".join(sorted({DETECTOR_NOTE[j.cfg.detector] for j in jobs})),
         "seeds": ", ".join(str(s) for s in spec.seeds), "commit": _distinct(runs, "git_commit"),
-        "runs": f"{len(runs)} finished of {len(jobs)} expected",
+        "runs": f"{len(runs)} finished of {len(jobs)} expected" + _reused(runs),
+        "compute": _environment(runs),
         "std": "± is the sample standard deviation over seeds (ddof=1); the paper does not say which",
         "units": "SR and SPL in %, DTS in m",
         "reference": "'paper' columns: published numbers (Xu et al., ICRA 2024), not ours",

@@ -40,11 +40,15 @@ def experiment_name(family: str) -> str:
 PIPELINE_OUTPUTS = ("dvc.lock", "reports")
 
 
-def git_commit(cwd: str | Path = ".") -> str:
+def git_commit(cwd: str | Path | None = None) -> str:
     """``HEAD`` of the project (``+dirty`` when tracked files other than the pipeline's own
-    outputs, :data:`PIPELINE_OUTPUTS`, have changes), or ``"unknown"``."""
+    outputs, :data:`PIPELINE_OUTPUTS`, have changes), or ``"unknown"``. ``cwd`` None: the
+    repository holding this package's code, wherever the command was started from."""
     status = ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(exclude){p}" for p in PIPELINE_OUTPUTS)]
     try:
+        if cwd is None:
+            here = Path(__file__).resolve().parent
+            cwd = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
         dirty = subprocess.run(status, cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
@@ -94,11 +98,23 @@ def provenance_tags(job: RunJob) -> dict[str, str]:
         "navigator": cfg.navigator.name, "git_commit": git_commit(),
         "budget_steps": str(cfg.train.total_steps),
     }
+    tags.update(_identity_tags(job))
     tags = {TAG + k: v for k, v in tags.items()}
     tags.update({f"{TAG}dvc.{tag_key(p)}": h for p, h in dvc_hashes().items()})
     if cfg.encoder.weights == "random-init":
         tags[TAG + "warning"] = RANDOM_INIT_WARNING
     return tags
+
+
+def _identity_tags(job: RunJob) -> dict[str, str]:
+    """The config digest, the data the run reads (graph M / epsilon from its manifest, features'
+    compute mode, digests) and the compute environment (:mod:`akgvp.provenance`)."""
+    from ..provenance import data_identity, environment_tags
+    from ..spec import digest
+
+    data = data_identity(job.cfg)
+    return {"config_digest": digest(job.cfg), **{f"data.{k}": v for k, v in data.items()},
+            "graph.zones": data["graph.zones"], "graph.epsilon": data["graph.epsilon"], **environment_tags(job.cfg)}
 
 
 def run_params(job: RunJob) -> dict[str, str]:

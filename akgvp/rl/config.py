@@ -1,5 +1,10 @@
-"""The configuration of one run (one table cell of one seed): world, encoder, graph, navigator,
-training, evaluation. Experiment specs (:mod:`akgvp.spec`) expand into these."""
+"""The configuration of one run (one table cell of one seed): world, encoder, navigator,
+training, evaluation. Experiment specs (:mod:`akgvp.spec`) expand into these.
+
+The knowledge graph (M zones, epsilon of eq. 3) is not part of a RunConfig: it is a data artifact
+built ahead by ``akgvp graph build --zones --epsilon``; a run reads it, and its M and epsilon are
+logged from the artifact's manifest (:func:`akgvp.provenance.data_identity`), so MLflow says what
+the run used."""
 
 from __future__ import annotations
 
@@ -34,13 +39,6 @@ class EncoderConfig(_Model):
         from ..profiles import get_profile
 
         return get_profile(profile).encoder_scale if self.scale == "auto" else self.scale
-
-
-class GraphConfig(_Model):
-    """Knowledge-graph construction (paper III-B)."""
-
-    zones: int = Field(8, ge=2, description="M, number of K-means zones per room (HOZ uses 8).")
-    epsilon: float = Field(0.5, gt=0, description="epsilon of eq. 3, Manhattan distance (m) for zone adjacency.")
 
 
 class NavigatorConfig(_Model):
@@ -90,7 +88,6 @@ class RunConfig(_Model):
     profile: str = Field("demo", description="World scale: tiny | demo | paper-size.")
     data_root: str | None = Field(None, description="Data root (default $AKGVP_DATA or ./data).")
     encoder: EncoderConfig = Field(default_factory=EncoderConfig, description="Aligned encoder.")
-    graph: GraphConfig = Field(default_factory=GraphConfig, description="Knowledge graph.")
     navigator: NavigatorConfig = Field(default_factory=NavigatorConfig, description="Navigator.")
     train: TrainConfig = Field(default_factory=TrainConfig, description="Training.")
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Evaluation.")
