@@ -21,16 +21,18 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, model_validator
 
 from .errors import InputError
 from .profiles import PROFILES
 from .rl.config import RunConfig
 
 Family = Literal["main", "zeroshot", "pretraining", "components"]
+#: A seed: an integer (not a bool) numpy's and torch's generators both take, 0 ... 2**32 - 1.
+Seed = Annotated[StrictInt, Field(ge=0, le=2**32 - 1)]
 
 #: Pretrained weights of each encoder when a spec asks for ``pretrained``.
 PRETRAINED_WEIGHTS: dict[str, str] = {"clip-rn50": "openai", "imagenet-rn50": "IMAGENET1K_V2"}
@@ -88,7 +90,7 @@ class ExperimentSpec(_Model):
     world: Literal["synthetic", "thor", "savn"] = Field("synthetic", description="Which world's scenes.")
     profile: str = Field("demo", description="World scale: tiny | demo | paper-size.")
     weights: dict[str, str] = Field(default_factory=lambda: {"clip-rn50": "random-init", "imagenet-rn50": "random-init"}, description="Encoder weights per encoder name: 'random-init', 'pretrained', a tag or a file.")
-    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2], min_length=1, description="Seeds of every variant (the paper: triplicate).")
+    seeds: list[Seed] = Field(default_factory=lambda: [0, 1, 2], min_length=1, description="Seeds of every variant (the paper: triplicate); integers 0 ... 2**32 - 1.")
     base: str | None = Field(None, description="RunConfig YAML file (path relative to this spec) every run starts from.")
     defaults: dict[str, Any] = Field(default_factory=dict, description="RunConfig overrides shared by all variants.")
     budget: dict[str, dict[str, Any]] = Field(default_factory=dict, description="Per profile name: RunConfig overrides giving the training budget (e.g. {'tiny': {'train': {'total_steps': 300}}}).")
@@ -183,11 +185,28 @@ def _raise(file: Path, prefix: str, e: ValidationError) -> None:
     raise InputError(file, _loc(prefix, err), err["msg"].removeprefix("Value error, "), got if not isinstance(got, dict) else None) from None
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (YAML keeps the last)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"duplicated key {key!r} (YAML would keep only the last)", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def _read_yaml(path: Path) -> Any:
     if not path.is_file():
         raise InputError(path, "<file>", "an existing YAML file", "missing")
     try:
-        return yaml.safe_load(path.read_text())
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(path, f"byte {e.start}", "UTF-8 text", repr(e.object[e.start : e.start + 4])) from None
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506  (a SafeLoader subclass)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark else "<yaml>"
@@ -337,4 +356,29 @@ def check(path: str | Path) -> tuple[ExperimentSpec, list[RunJob]]:
         missing = sorted(set(spec.columns) - set(v.columns))
         if missing:
             raise InputError(path, f"variants[{k}].columns", f"a value for each of {spec.columns}", missing)
+    _check_weights(path, spec, jobs)
+    _check_other_budgets(path, spec)
     return spec, jobs
+
+
+def _check_weights(spec_path: Path, spec: ExperimentSpec, jobs: list[RunJob]) -> None:
+    """Every run's encoder weights are 'random-init', a known tag of the encoder or an existing file."""
+    from .encoders.base import RANDOM_INIT
+    from .encoders.registry import ENCODERS
+
+    rows = [v.name for v in spec.variants]
+    for job in jobs:
+        e = job.cfg.encoder
+        tags = getattr(ENCODERS.get(e.name), "tags", ())
+        if e.weights == RANDOM_INIT or e.weights in tags or Path(e.weights).expanduser().is_file():
+            continue
+        i = rows.index(job.variant)
+        field = f"variants[{i}].overrides.encoder.weights" if "weights" in spec.variants[i].overrides.get("encoder", {}) else f"weights.{e.name}"
+        raise InputError(spec_path, field, f"'{RANDOM_INIT}', 'pretrained', one of {list(tags)} or an existing weights file", e.weights)
+
+
+def _check_other_budgets(spec_path: Path, spec: ExperimentSpec) -> None:
+    """The budgets of profiles other than the spec's resolve too (``--profile`` would use them)."""
+    others = sorted(({*spec.budget} | {p for v in spec.variants for p in v.budget}) - {spec.profile})
+    for p in others:
+        expand(spec.model_copy(update={"profile": p}), spec_path)

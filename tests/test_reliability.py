@@ -359,3 +359,39 @@ def test_a_reused_run_is_named_in_the_table(rig, tmp_path):
     table = T.build(load_spec(tmp_path / "other.yaml"), other, uri)
     assert "1 reused from family main" in table.provenance["runs"] and "Alpha" in table.provenance["runs"]
     assert table.stats.loc[0, "n"] == 1
+
+
+# ------------------------------------------------------------------ (4) specs
+
+
+HEAD = "family: main\ntable: I\ntitle: t\n"
+
+
+@pytest.mark.parametrize("text,field,expected", [
+    (HEAD + "title: again\nvariants: [{name: A}]\n", "line 4", "duplicated key 'title'"),
+    (HEAD + "seeds: [-1]\nvariants: [{name: A}]\n", "seeds[0]", "greater than or equal to 0"),
+    (HEAD + "seeds: [9223372036854775808]\nvariants: [{name: A}]\n", "seeds[0]", "less than or equal to 4294967295"),
+    (HEAD + "seeds: [true]\nvariants: [{name: A}]\n", "seeds[0]", "valid integer"),
+    (HEAD + "variants: [{name: A, overrides: {encoder: {weights: /nope/w.pt}}}]\n", "variants[0].overrides.encoder.weights", "existing weights file"),
+    (HEAD + "weights: {clip-rn50: nope.pt}\nvariants: [{name: A}]\n", "weights.clip-rn50", "existing weights file"),
+    (HEAD + "profile: tiny\nbudget: {demo: {train: {total_steps: -5}}}\nvariants: [{name: A}]\n", "budget.demo.train.total_steps", "greater than"),
+])
+def test_spec_check_refuses_bad_specs_with_exit_2(tmp_path, capsys, text, field, expected):
+    from akgvp.cli import main
+
+    p = tmp_path / "s.yaml"
+    p.write_text(text)
+    with pytest.raises(InputError) as e:
+        check(p)
+    assert e.value.file == str(p) and field in e.value.field and expected in str(e.value), str(e.value)
+    assert main(["spec", "check", str(p)]) == 2
+    assert capsys.readouterr().err.startswith(f"akgvp: error: {p}: ")
+
+
+def test_a_spec_that_is_not_utf8_is_a_clear_error(tmp_path, capsys):
+    from akgvp.cli import main
+
+    p = tmp_path / "s.yaml"
+    p.write_bytes((HEAD + "variants: [{name: \xc9t\xe9}]\n").encode("latin-1"))
+    assert main(["spec", "check", str(p)]) == 2
+    assert "expected UTF-8 text" in capsys.readouterr().err

@@ -92,4 +92,4 @@ class RunConfig(_Model):
     train: TrainConfig = Field(default_factory=TrainConfig, description="Training.")
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Evaluation.")
     detector: Detector = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action. EmbCLIP and Random never read it.")
-    seed: int = Field(0, description="Seed of everything in this run.")
+    seed: int = Field(0, ge=0, le=2**32 - 1, strict=True, description="Seed of everything in this run (an integer 0 ... 2**32 - 1, as numpy takes it).")
