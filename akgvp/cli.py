@@ -12,7 +12,7 @@ import importlib
 import importlib.util
 import sys
 
-from .errors import InputError
+from .errors import InputError, disk_full, is_disk_full
 
 #: Modules that contribute sub-commands, in pipeline order.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -42,6 +42,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except InputError as e:
         print(f"akgvp: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a full disk anywhere (scenes build, train, ...): name the file
+        if not is_disk_full(e):
+            raise
+        print(f"akgvp: error: {disk_full(e.filename or '<unknown file>')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("akgvp: interrupted (rerun the same command to resume)", file=sys.stderr)

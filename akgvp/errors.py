@@ -31,6 +31,26 @@ class InputError(Exception):
         return (type(self), (self.file, self.field, self.expected, got))
 
 
+#: errno values of a full disk or quota.
+DISK_FULL = (28, 122)  # ENOSPC, EDQUOT
+
+
+def disk_full(path: str | Path, need: int | None = None) -> InputError:
+    """The :class:`InputError` of a full disk at ``path``: how much it needed and what is free."""
+    import shutil
+
+    p = Path(path)
+    probe = next((q for q in (p, *p.parents) if q.exists()), Path("."))
+    free = shutil.disk_usage(probe).free
+    want = f"{need / 1e6:,.1f} MB free on its file system" if need else "free space on its file system"
+    return InputError(path, "disk space", f"{want} (free some space or pass another --data-root / --runs-root)",
+                      f"no space left on device ({free / 1e6:,.1f} MB free)")
+
+
+def is_disk_full(e: BaseException) -> bool:
+    return isinstance(e, OSError) and e.errno in DISK_FULL
+
+
 class RemoteError(RuntimeError):
     """An exception raised in another process that could not itself be pickled: its type name,
     message and traceback text travel instead (:func:`portable`)."""

@@ -10,6 +10,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from .errors import disk_full, is_disk_full
+
 
 def _umask() -> int:
     mask = os.umask(0)
@@ -29,9 +31,11 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if is_disk_full(e):
+            raise disk_full(path, len(data)) from None
         raise
 
 
@@ -57,11 +61,28 @@ def read_json(path: str | Path, what: str, kind: type = dict):
     return data
 
 
+def preallocate(path: str | Path, nbytes: int) -> None:
+    """Reserve ``nbytes`` of disk for ``path`` now (``posix_fallocate``), so a memory-mapped write
+    into it can never hit a full disk later (that is a ``SIGBUS``, not an error): a full disk is
+    an :class:`~akgvp.errors.InputError` naming the file, before anything is written."""
+    fd = os.open(path, os.O_RDWR)
+    try:
+        os.posix_fallocate(fd, 0, int(nbytes))
+    except OSError as e:
+        if is_disk_full(e):
+            raise disk_full(path, nbytes) from None
+        if e.errno not in (95, 22):  # EOPNOTSUPP / EINVAL: a file system without fallocate
+            raise
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | Path) -> Iterator[Path]:
     """Yield a temporary sibling folder; on success it replaces ``path`` in one rename.
 
-    On error the temporary folder is removed and ``path`` is left as it was.
+    On error the temporary folder is removed and ``path`` is left as it was; a full disk is an
+    :class:`~akgvp.errors.InputError` naming ``path``.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -76,6 +97,8 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(tmp, ignore_errors=True)
+        if is_disk_full(e):  # the folder being written, not an unnamed errno 28
+            raise disk_full(path) from None
         raise

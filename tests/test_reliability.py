@@ -395,3 +395,36 @@ def test_a_spec_that_is_not_utf8_is_a_clear_error(tmp_path, capsys):
     p.write_bytes((HEAD + "variants: [{name: \xc9t\xe9}]\n").encode("latin-1"))
     assert main(["spec", "check", str(p)]) == 2
     assert "expected UTF-8 text" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ (6) disk full
+
+
+def _enospc(*_a, **_k):
+    raise OSError(28, "No space left on device")
+
+
+def test_a_full_disk_is_an_error_naming_the_path(tmp_path, monkeypatch, capsys):
+    import numpy as np
+
+    from akgvp import io as aio
+    from akgvp.cli import main
+
+    monkeypatch.setattr(aio.os, "fsync", _enospc)
+    with pytest.raises(InputError) as e:  # checkpoints, manifests, progress files
+        aio.atomic_write_bytes(tmp_path / "ck.pt", b"x" * 10)
+    assert e.value.file == str(tmp_path / "ck.pt") and e.value.field == "disk space" and "no space left" in str(e.value)
+    assert not list(tmp_path.iterdir())
+    monkeypatch.undo()
+    monkeypatch.setattr(aio.os, "posix_fallocate", _enospc)
+    np.lib.format.open_memmap(tmp_path / "image.npy.partial", mode="w+", dtype=np.float16, shape=(4, 8))
+    with pytest.raises(InputError) as e:  # the features memmap: an error before writing, not SIGBUS
+        aio.preallocate(tmp_path / "image.npy.partial", 64)
+    assert e.value.file == str(tmp_path / "image.npy.partial")
+    monkeypatch.undo()
+    with pytest.raises(InputError) as e, aio.atomic_dir(tmp_path / "scene") as d:  # scene / graph folders
+        raise OSError(28, "No space left on device", str(d / "frames.npy"))
+    assert e.value.file == str(tmp_path / "scene") and not (tmp_path / "scene").exists()
+    monkeypatch.setattr("akgvp.harness.cli.cmd_check", lambda args: _enospc())
+    assert main(["spec", "check", "x.yaml"]) == 2
+    assert "disk space" in capsys.readouterr().err

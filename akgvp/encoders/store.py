@@ -30,7 +30,7 @@ import torch
 
 from ..constants import CATEGORIES
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json
+from ..io import atomic_write_bytes, atomic_write_json, preallocate
 from ..scenes.contract import Scene
 from ..scenes.world import World
 from .base import Encoder
@@ -179,6 +179,7 @@ def build_scene(scene: Scene, encoder: Encoder, out: Path, *, batch: int = 64, c
     done = _resume_point(out, key, compute)
     n = scene.n_states
     image = np.lib.format.open_memmap(out / PARTIAL, mode="r+" if done else "w+", dtype=np.float16, shape=tuple(key["shape"]))
+    preallocate(out / PARTIAL, (out / PARTIAL).stat().st_size)  # a full disk: an error now, not SIGBUS later
     if not done:
         atomic_write_json(out / PROGRESS, {"key": key, "compute": compute, "done": 0})
     last = time.perf_counter()
