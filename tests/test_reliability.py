@@ -428,3 +428,54 @@ def test_a_full_disk_is_an_error_naming_the_path(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr("akgvp.harness.cli.cmd_check", lambda args: _enospc())
     assert main(["spec", "check", "x.yaml"]) == 2
     assert "disk space" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ (7) real-data edges
+
+
+SAVN_FIXTURE = HERE / "fixtures" / "savn" / "FloorPlan1"
+
+
+@pytest.fixture
+def scene_cli(monkeypatch):
+    import akgvp.cli
+    import akgvp.scenes.cli
+
+    monkeypatch.setattr(akgvp.cli, "COMMAND_MODULES", ("akgvp.scenes.cli",))
+    monkeypatch.setattr(akgvp.scenes.cli, "SCENE_COMMAND_MODULES", ("akgvp.scenes.savn.commands", "akgvp.scenes.synthetic.commands"))
+    return akgvp.cli.main
+
+
+def test_a_floorplan_number_beyond_itHOR_is_refused(tmp_path, scene_cli, capsys):
+    import shutil
+
+    folder = shutil.copytree(SAVN_FIXTURE, tmp_path / "in" / "FloorPlan999")
+    assert scene_cli(["scenes", "import", "--format", "savn", str(folder), "--data-root", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "FloorPlan999: room_type: expected an iTHOR FloorPlan number" in err
+
+
+def test_out_of_profile_folders_are_reported_and_verify_takes_scenes(tmp_path, scene_cli, capsys):
+    import shutil
+
+    src = tmp_path / "in"
+    shutil.copytree(SAVN_FIXTURE, src / "FloorPlan1")
+    shutil.copytree(SAVN_FIXTURE, src / "FloorPlan29")  # not a tiny-profile scene
+    assert scene_cli(["scenes", "import", "--format", "savn", str(src), "--data-root", str(tmp_path), "--profile", "tiny"]) == 0
+    err = capsys.readouterr().err
+    assert "FloorPlan29" in err and "not in profile 'tiny'" in err
+    assert scene_cli(["scenes", "import", "--format", "savn", str(src), "--data-root", str(tmp_path), "--profile", "tiny",
+                      "--scenes", "FloorPlan29"]) == 0
+    capsys.readouterr()
+    assert scene_cli(["scenes", "verify", "--world", "savn", "--profile", "tiny", "--data-root", str(tmp_path),
+                      "--scenes", "FloorPlan29"]) == 0
+    assert "1/1 scenes verified" in capsys.readouterr().out
+
+
+def test_public_clip_maps_with_a_random_text_tower_warn(tmp_path, scene_cli, capsys):
+    import shutil
+
+    src = shutil.copytree(SAVN_FIXTURE, tmp_path / "in" / "FloorPlan1")
+    scene_cli(["scenes", "import", "--format", "savn", str(src), "--data-root", str(tmp_path), "--profile", "tiny",
+               "--features", "clip_featuremap.hdf5", "--weights", "random-init"])
+    assert "RANDOM text tower" in capsys.readouterr().err

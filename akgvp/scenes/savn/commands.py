@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 from pathlib import Path
 
 from tqdm import tqdm
@@ -78,6 +79,10 @@ def _chosen(found: dict[str, Path], args: argparse.Namespace) -> list[str]:
     names = [n for n in get_profile(args.profile).all_scenes() if n in found]
     if not names:
         raise InputError(args.path, "scenes", f"scene folders of profile {args.profile!r} (or --all)", "none")
+    skipped = sorted(set(found) - set(names))
+    if skipped:
+        print(f"note: {len(skipped)} scene folder(s) under {args.path} are not in profile {args.profile!r} and are "
+              f"not imported: {', '.join(skipped)} (use --all or --scenes to import them)", file=sys.stderr)
     return names
 
 
@@ -113,6 +118,10 @@ def _import_features(args: argparse.Namespace, found: dict[str, Path], scenes_di
     names = _chosen(found, args)
     world = World.open(scenes_dir, names)
     encoder = create_encoder(args.encoder, args.weights, scale=get_profile(args.profile).encoder_scale)
+    if args.weights == "random-init":
+        print(f"warning: the public feature maps of {args.features} come from a pretrained CLIP, but --weights random-init "
+              "gives f_obj a RANDOM text tower that is not aligned with them (pass --weights openai or a weights file)",
+              file=sys.stderr)
     store_dir = world_paths("savn", get_profile(args.profile).name, args.data_root).features(encoder.tag)
     status = write_feature_store(world, {n: found[n] for n in names}, encoder, store_dir, args.features)
     print(f"features of {sum(v == 'written' for v in status.values())} scenes written to {store_dir}")

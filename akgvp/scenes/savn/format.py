@@ -27,7 +27,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ...constants import CATEGORIES, CATEGORY_INDEX, HORIZONS, ROOM_TYPES, ROTATIONS, room_type_of
+from ...constants import (
+    CATEGORIES,
+    CATEGORY_INDEX,
+    HORIZONS,
+    ROOM_TYPES,
+    ROTATIONS,
+    room_type_of,
+    scene_number,
+)
 from ...errors import InputError
 from ...io import read_json
 from ..contract import Scene, SceneObject
@@ -292,6 +300,8 @@ def _identity(folder: Path, side: dict | None, room_type: str | None) -> dict:
         if not re.fullmatch(r"FloorPlan\d+", name):
             raise InputError(folder, "room_type", f"a FloorPlanN folder name or --room-type {ROOM_TYPES}", name)
         room_type = room_type_of(name)
+        if not 1 <= scene_number(name) <= 30:  # iTHOR has 30 rooms of each type: FloorPlan999 is no bathroom
+            raise InputError(folder, "room_type", f"an iTHOR FloorPlan number (1-30, 201-230, 301-330, 401-430) or --room-type {ROOM_TYPES}", name)
     if room_type not in ROOM_TYPES:
         raise InputError(folder, "room_type", f"one of {ROOM_TYPES}", room_type)
     return {"name": name, "room_type": room_type, "source": "savn", "seed": None, "fov": PUBLIC_FOV, "extra": {}}

@@ -42,6 +42,7 @@ def register(sub) -> None:
     p.add_argument("--profile", default="demo")
     p.add_argument("--data-root", default=None)
     p.add_argument("--world", default="synthetic")
+    p.add_argument("--scenes", nargs="+", default=None, help="only these scenes (default: the profile's), e.g. imported ones")
     p.set_defaults(func=cmd_verify)
 
 
@@ -134,8 +135,9 @@ def cmd_show(args) -> int:
 def cmd_verify(args) -> int:
     profile = get_profile(args.profile)
     base = world_paths(args.world, profile.name, args.data_root).scenes
+    names = list(args.scenes or profile.all_scenes())
     bad = 0
-    for name in profile.all_scenes():
+    for name in names:
         path = Path(base) / name
         try:
             sc = load_scene(path, verify=True)
@@ -145,5 +147,5 @@ def cmd_verify(args) -> int:
             continue
         cats = int((np.asarray(sc.distances) >= 0).any(0).sum())
         print(f"ok   {name}: {sc.n_positions} positions, {sc.n_states} states, {len(sc.objects)} objects, {cats} reachable categories")
-    print(f"{len(profile.all_scenes()) - bad}/{len(profile.all_scenes())} scenes verified")
+    print(f"{len(names) - bad}/{len(names)} scenes verified")
     return 2 if bad else 0
