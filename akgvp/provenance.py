@@ -132,5 +132,26 @@ def environment_tags(cfg: RunConfig) -> dict[str, str]:
     """MLflow tags (without the ``akgvp.`` prefix) of the compute environment and the dtypes used."""
     env = {f"env.{k}": v for k, v in compute_env().items()}
     env["env.dtypes"] = (f"train {'bf16' if cfg.train.bf16 else 'fp32'}, eval {'bf16' if cfg.eval.bf16 else 'fp32'}, "
-                         "features fp16 store")
+                         f"features fp16 store, {cfg.train.threads} thread(s) per run")
     return env
+
+
+#: What ``--deterministic`` pins in every run (issue 20): fp32 navigator compute, one intra-op thread.
+DETERMINISTIC = {"train": {"bf16": False, "threads": 1}, "eval": {"bf16": False}}
+
+
+def make_deterministic(job):
+    """``job`` under the ``deterministic`` setting: :data:`DETERMINISTIC` applied to its RunConfig
+    (digest recomputed), and its feature store required to be fp32-computed (``akgvp features
+    build --deterministic``); a bf16 store is an :class:`~akgvp.errors.InputError` naming it."""
+    from .errors import InputError
+    from .rl.context import encoder_tag, run_paths
+    from .spec import deep_merge, digest
+
+    cfg = RunConfig.model_validate(deep_merge(job.cfg.model_dump(mode="json"), DETERMINISTIC))
+    compute = data_identity(cfg)["features.compute"]
+    if compute not in ("fp32", "missing") and not compute.startswith("precomputed"):
+        store = run_paths(cfg).features(encoder_tag(cfg))
+        raise InputError(store, "compute", "features computed in fp32 under --deterministic "
+                         "(rebuild them with `akgvp features build --deterministic`)", compute)
+    return dataclasses.replace(job, cfg=cfg, digest=digest(cfg))

@@ -479,3 +479,22 @@ def test_public_clip_maps_with_a_random_text_tower_warn(tmp_path, scene_cli, cap
     scene_cli(["scenes", "import", "--format", "savn", str(src), "--data-root", str(tmp_path), "--profile", "tiny",
                "--features", "clip_featuremap.hdf5", "--weights", "random-init"])
     assert "RANDOM text tower" in capsys.readouterr().err
+
+
+def test_deterministic_pins_fp32_and_threads_and_refuses_a_bf16_store(tiny_built, tmp_path):
+    import json
+
+    from akgvp.provenance import make_deterministic
+
+    root = _shadow(tiny_built, tmp_path / "data", ("features",))
+    manifests = sorted(next((root / "synthetic" / "tiny" / "features").iterdir()).glob("*/manifest.json"))
+    for f in manifests:  # as `features build --deterministic` writes them (auto may have chosen bf16 here)
+        f.write_text(json.dumps({**json.loads(f.read_text()), "compute": "fp32"}))
+    text = SPEC.replace("profile: tiny", f"profile: tiny\ndefaults: {{data_root: {root}, train: {{bf16: true, threads: 2}}}}")
+    (tmp_path / "spec.yaml").write_text(text)
+    job = check(tmp_path / "spec.yaml")[1][0]
+    det = make_deterministic(job)
+    assert (det.cfg.train.bf16, det.cfg.eval.bf16, det.cfg.train.threads) == (False, False, 1) and det.digest != job.digest
+    manifests[0].write_text(json.dumps({**json.loads(manifests[0].read_text()), "compute": "bf16"}))
+    with pytest.raises(InputError, match="fp32 under --deterministic"):
+        make_deterministic(job)

@@ -22,6 +22,7 @@ def register(sub) -> None:
     b.add_argument("--dtype", choices=("auto", "fp32", "bf16"), default="auto",
                    help="compute dtype; auto = a timed probe of both at start-up, bf16 only if faster and within tolerance")
     b.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
+    b.add_argument("--deterministic", action="store_true", help="fp32 compute and 1 thread (same as --dtype fp32 --threads 1; docs/harness.md)")
     b.add_argument("--device", default="auto", help="auto (cuda if present, else cpu) | cpu | cuda[:N]")
     b.set_defaults(func=cmd_build)
     v = fsub.add_parser("verify", help="check a built store against the scenes, with full checksums")
@@ -63,6 +64,8 @@ def cmd_build(args) -> int:
 
     if args.batch < 1:
         raise InputError(None, "--batch", "a positive number of frames", args.batch)
+    if getattr(args, "deterministic", False):
+        args.dtype, args.threads = "fp32", 1
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     world, encoder, store_dir = _open(args)
     device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device

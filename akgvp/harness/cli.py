@@ -24,6 +24,8 @@ def _matrix_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", action="append", help="only this row (repeatable)")
     p.add_argument("--data-root", help="data root (default $AKGVP_DATA or ./data)")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
+    p.add_argument("--deterministic", action="store_true",
+                   help="fp32 navigator compute, 1 thread per run, fp32 features required (docs/harness.md, 'Deterministic')")
 
 
 def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJob]]:
@@ -35,7 +37,12 @@ def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJ
     spec = with_overrides(spec, profile=args.profile, world=args.world, weights=weights, seeds=args.seeds,
                           variants=args.variant, data_root=args.data_root,
                           encoder_scale=args.encoder_scale, detector=args.detector, file=path)
-    return spec, [identify(j) for j in expand(spec, path)]
+    jobs = expand(spec, path)
+    if getattr(args, "deterministic", False):
+        from ..provenance import make_deterministic
+
+        jobs = [make_deterministic(j) for j in jobs]
+    return spec, [identify(j) for j in jobs]
 
 
 def cmd_check(args: argparse.Namespace) -> int:
