@@ -245,6 +245,10 @@ def _load_npy(file: Path, field: str, dtype: str, shape: list[int], mmap: bool) 
     return a
 
 
+#: Image files verified by this process: (path, inode, size, mtime_ns, sha256 of the manifest).
+_VERIFIED: set[tuple] = set()
+
+
 def _open_scene(store_dir: Path, scene: Scene, encoder: dict, verify: bool) -> SceneFeatures:
     out = store_dir / scene.name
     mfile = out / MANIFEST
@@ -257,12 +261,15 @@ def _open_scene(store_dir: Path, scene: Scene, encoder: dict, verify: bool) -> S
     if m.get("encoder") != encoder:
         raise InputError(mfile, "encoder", f"the store's encoder {encoder.get('tag')} ({hint})", (m.get("encoder") or {}).get("tag"))
     image = _load_npy(out / IMAGE, "image", "float16", m.get("shape", []), mmap=True)
-    if verify:
+    st = (out / IMAGE).stat()
+    seen = (str(out / IMAGE), st.st_ino, st.st_size, st.st_mtime_ns, m.get("sha256"))
+    if verify and seen not in _VERIFIED:  # once per process and file version (a run opens it 3-4 times)
         sha, finite = verify_array(image)
         if sha != m.get("sha256"):
             raise InputError(out / IMAGE, "sha256", f"{m.get('sha256')} from manifest.json (corrupt: delete {out} and {hint})", "a different content hash")
         if not finite:
             raise InputError(out / IMAGE, "image", f"finite features (NaN or inf found: delete {out} and {hint})", "non-finite values")
+        _VERIFIED.add(seen)
     return SceneFeatures(scene.name, image, m, out)
 
 
