@@ -135,9 +135,9 @@ def test_truncated_or_corrupt_feature_file_is_a_clear_error(tmp_path, world, enc
     assert build_store(world, encoder, store_dir) == {"FloorPlan1": "up-to-date", "FloorPlan2": "built"}
     data = f.read_bytes()
     f.write_bytes(data[:-2] + bytes([data[-2] ^ 0xFF, data[-1]]))
-    FeatureStore.open(store_dir, world)  # cheap checks pass ...
+    FeatureStore.open(store_dir, world, verify=False)  # cheap checks pass ...
     with pytest.raises(InputError, match="sha256"):
-        FeatureStore.open(store_dir, world, verify=True)  # ... the full checksum does not
+        FeatureStore.open(store_dir, world)  # ... the full checksum (the default on load) does not
     (store_dir / "objects.npy").write_bytes(b"\x93NUMPY garbage")
     with pytest.raises(InputError, match="objects.npy"):
         FeatureStore.open(store_dir, world)

@@ -133,7 +133,7 @@ def test_runs_are_logged_and_a_rerun_skips_them(setup, capsys):
 
 def test_a_failed_run_is_resumed_in_the_same_mlflow_run(setup):
     jobs, uri, runs_root = setup
-    d = jobs[1].run_dir(runs_root)
+    d = identify(jobs[1]).run_dir(runs_root)  # the runner names folders by the full identity
     d.mkdir(parents=True)
     (d / "fail-once").touch()
     out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
@@ -320,7 +320,9 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
         spec = with_overrides(spec, profile="tiny", seeds=[0], variants=[row], data_root=tiny_data)
         jobs += expand(spec, root / rel)
     out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
-    assert [o.status for o in out] == ["finished"] * 4, [o.error for o in out]
+    # Table III "CLIP, frozen" is Table I "AKGVP (CI)" (same RunConfig x seed, same data): reused, not retrained
+    assert [o.status for o in out] == ["finished", "finished", "skipped", "finished"], [o.error for o in out]
+    assert out[2].action == "reuse" and out[2].run_id == out[0].run_id
     t = Tracking(uri)
     for o in out:
         run = t.client.get_run(o.run_id)
@@ -331,7 +333,7 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
         assert {a.path for a in t.client.list_artifacts(o.run_id)} >= {"checkpoint", "eval"}
     assert out[1].job.cfg.train.zero_shot and out[1].job.cfg.eval.episodes == "zeroshot-test"
     again = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
-    assert [o.action for o in again] == ["skip"] * 4
+    assert [o.action for o in again] == ["skip", "skip", "reuse", "skip"]
 
     reports = tmp_path / "reports"
     args = ["--profile", "tiny", "--seeds", "0", "--data-root", tiny_data, "--tracking-uri", uri, "--out", str(reports)]
