@@ -67,7 +67,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     for o in failed:
         print(f"akgvp: run failed: {o.job.run_name} ({o.run_id}): {o.error}", file=sys.stderr)
     counts = {s: sum(o.status == s for o in outcomes) for s in ("finished", "skipped", "failed")}
-    print(f"runs: {counts['finished']} finished, {counts['skipped']} skipped (already FINISHED), {counts['failed']} failed")
+    reused = sum(o.action == "reuse" for o in outcomes)
+    print(f"runs: {counts['finished']} finished, {counts['skipped']} skipped (already FINISHED"
+          f"{f'; {reused} of them reused from another family' if reused else ''}), {counts['failed']} failed")
     return 1 if failed else 0
 
 
