@@ -21,6 +21,7 @@ import pytest
 from akgvp.harness.runner import Backend, run_jobs
 from akgvp.harness.tracking import Tracking, experiment_name
 from akgvp.io import atomic_write_json
+from akgvp.provenance import identify
 from akgvp.rl.evaluate import EvalResult
 from akgvp.rl.train import TrainResult
 from akgvp.spec import check
@@ -116,7 +117,7 @@ def test_runs_are_logged_and_a_rerun_skips_them(setup, capsys):
     r = by_name["Table I | Beta | seed 1"]
     assert r.info.status == "FINISHED"
     assert r.data.params["train.total_steps"] == "40" and r.data.params["variant"] == "Beta"
-    assert r.data.tags["akgvp.digest"] == jobs[3].digest and r.data.tags["akgvp.profile"] == "tiny"
+    assert r.data.tags["akgvp.digest"] == identify(jobs[3]).digest and r.data.tags["akgvp.profile"] == "tiny"
     assert "RANDOM-INIT" in r.data.tags["akgvp.warning"]
     assert r.data.tags["akgvp.weights_stamp"] == "clip-rn50-tiny@random-init"
     assert r.data.tags["akgvp.git_commit"] != ""
@@ -136,7 +137,7 @@ def test_runs_are_logged_and_a_rerun_skips_them(setup, capsys):
 
 def test_a_failed_run_is_resumed_in_the_same_mlflow_run(setup):
     jobs, uri, runs_root = setup
-    d = jobs[1].run_dir(runs_root)
+    d = identify(jobs[1]).run_dir(runs_root)  # the runner names folders by the full identity
     d.mkdir(parents=True)
     (d / "fail-once").touch()
     out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
@@ -205,7 +206,7 @@ def test_kill_9_midway_then_rerun_no_duplicate_no_loss(setup, tmp_path: Path):
     runs = all_runs(uri)
     assert len(runs) == len(jobs)  # none duplicated, none lost
     assert {r.info.status for r in runs} == {"FINISHED"}
-    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(j.digest for j in jobs)
+    assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(identify(j).digest for j in jobs)
     assert interrupted <= {o.run_id for o in out if o.action == "resume"}
     for r in runs:  # resumed runs continue their curves: every chunk once at least, the last at 40
         steps = {m.step for m in Tracking(uri).client.get_metric_history(r.info.run_id, "train_reward")}
@@ -251,7 +252,7 @@ sweep:
   intermediate: val_SR
   params:
     - {path: train.lr, kind: float, low: 1.0e-6, high: 1.0e-2, log: true}
-    - {path: graph.zones, kind: int, low: 4, high: 12}
+    - {path: train.rollout, kind: int, low: 4, high: 12}
 """
 
 
@@ -267,7 +268,7 @@ def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
     study = sweep(spec, tmp_path / "sweep.yaml", 6, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
                   tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
     assert len(study.trials) == 6
-    assert set(study.best_params) == {"train.lr", "graph.zones"}
+    assert set(study.best_params) == {"train.lr", "train.rollout"}
     assert study.best_value == pytest.approx(_score_of(study.best_params["train.lr"]))
     runs = {r.data.tags["akgvp.optuna_trial"]: r for r in all_runs(uri, "main-sweep")}
     assert len(runs) == 6
@@ -329,7 +330,9 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
         spec = with_overrides(spec, profile="tiny", seeds=[0], variants=[row], data_root=tiny_data)
         jobs += expand(spec, root / rel)
     out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
-    assert [o.status for o in out] == ["finished"] * 4, [o.error for o in out]
+    # Table III "CLIP, frozen" is Table I "AKGVP (CI)" (same RunConfig x seed, same data): reused, not retrained
+    assert [o.status for o in out] == ["finished", "finished", "skipped", "finished"], [o.error for o in out]
+    assert out[2].action == "reuse" and out[2].run_id == out[0].run_id
     t = Tracking(uri)
     for o in out:
         run = t.client.get_run(o.run_id)
@@ -343,7 +346,7 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     assert -0.001 <= ci.data.metrics["tde_scale_mean"] <= 0.8 and ci.data.metrics["tde_steps"] > 0
     assert {a.path for a in t.client.list_artifacts(out[0].run_id, "eval")} >= {"eval/tde_scale.json", "eval/tde_scale.png"}
     again = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
-    assert [o.action for o in again] == ["skip"] * 4
+    assert [o.action for o in again] == ["skip", "skip", "reuse", "skip"]
 
     reports = tmp_path / "reports"
     args = ["--profile", "tiny", "--seeds", "0", "--data-root", tiny_data, "--tracking-uri", uri, "--out", str(reports)]

@@ -30,7 +30,7 @@ import torch
 
 from ..constants import CATEGORIES
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json
+from ..io import atomic_write_bytes, atomic_write_json, preallocate
 from ..scenes.contract import Scene
 from ..scenes.world import World
 from .base import Encoder
@@ -54,6 +54,16 @@ def sha256_array(a: np.ndarray, rows: int = 256) -> str:
     for i in range(0, max(len(a), 1), rows):
         h.update(np.ascontiguousarray(a[i : i + rows]).data)
     return h.hexdigest()
+
+
+def verify_array(a: np.ndarray, rows: int = 256) -> tuple[str, bool]:
+    """sha256 (as :func:`sha256_array`) and whether every value is finite, in one pass over ``a``."""
+    h, finite = hashlib.sha256(), True
+    for i in range(0, max(len(a), 1), rows):
+        chunk = np.ascontiguousarray(a[i : i + rows])
+        h.update(chunk.data)
+        finite = finite and bool(np.isfinite(chunk).all())
+    return h.hexdigest(), finite
 
 
 def read_json(path: Path) -> dict | None:
@@ -169,6 +179,7 @@ def build_scene(scene: Scene, encoder: Encoder, out: Path, *, batch: int = 64, c
     done = _resume_point(out, key, compute)
     n = scene.n_states
     image = np.lib.format.open_memmap(out / PARTIAL, mode="r+" if done else "w+", dtype=np.float16, shape=tuple(key["shape"]))
+    preallocate(out / PARTIAL, (out / PARTIAL).stat().st_size)  # a full disk: an error now, not SIGBUS later
     if not done:
         atomic_write_json(out / PROGRESS, {"key": key, "compute": compute, "done": 0})
     last = time.perf_counter()
@@ -234,6 +245,10 @@ def _load_npy(file: Path, field: str, dtype: str, shape: list[int], mmap: bool) 
     return a
 
 
+#: Image files verified by this process: (path, inode, size, mtime_ns, sha256 of the manifest).
+_VERIFIED: set[tuple] = set()
+
+
 def _open_scene(store_dir: Path, scene: Scene, encoder: dict, verify: bool) -> SceneFeatures:
     out = store_dir / scene.name
     mfile = out / MANIFEST
@@ -246,8 +261,15 @@ def _open_scene(store_dir: Path, scene: Scene, encoder: dict, verify: bool) -> S
     if m.get("encoder") != encoder:
         raise InputError(mfile, "encoder", f"the store's encoder {encoder.get('tag')} ({hint})", (m.get("encoder") or {}).get("tag"))
     image = _load_npy(out / IMAGE, "image", "float16", m.get("shape", []), mmap=True)
-    if verify and sha256_array(image) != m.get("sha256"):
-        raise InputError(out / IMAGE, "sha256", f"{m.get('sha256')} from manifest.json (corrupt: delete {out} and {hint})", "a different content hash")
+    st = (out / IMAGE).stat()
+    seen = (str(out / IMAGE), st.st_ino, st.st_size, st.st_mtime_ns, m.get("sha256"))
+    if verify and seen not in _VERIFIED:  # once per process and file version (a run opens it 3-4 times)
+        sha, finite = verify_array(image)
+        if sha != m.get("sha256"):
+            raise InputError(out / IMAGE, "sha256", f"{m.get('sha256')} from manifest.json (corrupt: delete {out} and {hint})", "a different content hash")
+        if not finite:
+            raise InputError(out / IMAGE, "image", f"finite features (NaN or inf found: delete {out} and {hint})", "non-finite values")
+        _VERIFIED.add(seen)
     return SceneFeatures(scene.name, image, m, out)
 
 
@@ -261,11 +283,13 @@ class FeatureStore:
         self._by_name = {s.name: s for s in scenes}
 
     @classmethod
-    def open(cls, store_dir: str | Path, world: World, verify: bool = False) -> FeatureStore:
+    def open(cls, store_dir: str | Path, world: World, verify: bool = True) -> FeatureStore:
         """Validate every scene of ``world`` against its manifest and memory-map its features.
 
-        Cheap checks always (manifest present, scene digest, encoder, shape, dtype, file length);
-        ``verify=True`` also compares every array's sha256 (reads all bytes).
+        Cheap checks always (manifest present, scene digest, encoder, shape, dtype, file length,
+        objects sha256 and finiteness); ``verify=True`` (the default: every run's train and
+        evaluation open it so) also compares every image array's sha256 and checks it is finite,
+        in one pass that reads all bytes (``benchmarks/verify_cost.py`` measures what it costs).
         """
         store_dir = Path(store_dir)
         manifest = read_json(store_dir / MANIFEST)
@@ -273,8 +297,11 @@ class FeatureStore:
             raise InputError(store_dir / MANIFEST, "manifest.json", "a feature store (run `akgvp features build`)", "missing or unreadable")
         entry = manifest.get("objects") or {}
         objects = _load_npy(store_dir / OBJECTS, "objects", "float32", entry.get("shape", []), mmap=False)
-        if sha256_array(objects) != entry.get("sha256"):
+        sha, finite = verify_array(objects)
+        if sha != entry.get("sha256"):
             raise InputError(store_dir / OBJECTS, "sha256", f"{entry.get('sha256')} from manifest.json", "a different content hash")
+        if not finite:
+            raise InputError(store_dir / OBJECTS, "objects", "finite object features", "NaN or inf")
         scenes = [_open_scene(store_dir, s, manifest.get("encoder"), verify) for s in world.scenes]
         shape = manifest.get("image_shape")
         for sf in scenes:

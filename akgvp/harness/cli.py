@@ -24,16 +24,25 @@ def _matrix_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--variant", action="append", help="only this row (repeatable)")
     p.add_argument("--data-root", help="data root (default $AKGVP_DATA or ./data)")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
+    p.add_argument("--deterministic", action="store_true",
+                   help="fp32 navigator compute, 1 thread per run, fp32 features required (docs/harness.md, 'Deterministic')")
 
 
 def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJob]]:
     """Check the spec file, apply the command-line switches, expand it into runs."""
+    from ..provenance import identify
+
     spec, _ = check(path)
     weights = {k: v for k, v in {"clip-rn50": args.weights, "imagenet-rn50": args.imagenet_weights}.items() if v}
     spec = with_overrides(spec, profile=args.profile, world=args.world, weights=weights, seeds=args.seeds,
                           variants=args.variant, data_root=args.data_root,
                           encoder_scale=args.encoder_scale, detector=args.detector, file=path)
-    return spec, expand(spec, path)
+    jobs = expand(spec, path)
+    if getattr(args, "deterministic", False):
+        from ..provenance import make_deterministic
+
+        jobs = [make_deterministic(j) for j in jobs]
+    return spec, [identify(j) for j in jobs]
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -58,7 +67,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     for o in failed:
         print(f"akgvp: run failed: {o.job.run_name} ({o.run_id}): {o.error}", file=sys.stderr)
     counts = {s: sum(o.status == s for o in outcomes) for s in ("finished", "skipped", "failed")}
-    print(f"runs: {counts['finished']} finished, {counts['skipped']} skipped (already FINISHED), {counts['failed']} failed")
+    reused = sum(o.action == "reuse" for o in outcomes)
+    print(f"runs: {counts['finished']} finished, {counts['skipped']} skipped (already FINISHED"
+          f"{f'; {reused} of them reused from another family' if reused else ''}), {counts['failed']} failed")
     return 1 if failed else 0
 
 

@@ -25,8 +25,9 @@ from pathlib import Path
 import torch
 
 from ..constants import ZERO_SHOT_HELD_OUT
-from ..envs.episodes import SPLIT_FILES, Episode, load_episodes
+from ..envs.episodes import SPLIT_FILES, Episode, check_episodes, load_episodes
 from ..errors import InputError
+from ..io import read_json
 from ..paths import WorldPaths, world_paths
 from ..policy.akgvp import MissingArtifact
 from ..policy.base import InputDims, Navigator, create_navigator
@@ -130,9 +131,11 @@ def open_episodes(cfg: RunConfig, split: str) -> tuple[list[Episode], World, Obs
     builder. ``val-seen`` is model selection, so a zero-shot run's builder hides the held-out
     categories there too; every other list sees everything."""
     paths = run_paths(cfg)
-    episodes = load_episodes(Path(paths.episodes) / SPLIT_FILES[split])
+    file = Path(paths.episodes) / SPLIT_FILES[split]
+    episodes = load_episodes(file)
     names = list(dict.fromkeys(e.scene for e in episodes))
     world = World.open(paths.scenes, names)
+    check_episodes(file, episodes, {s.name: s for s in world.scenes}, read_json(file, "an episode list").get("header"))
     return episodes, world, open_builder(cfg, world, held_out(cfg) if split == "val-seen" else ())
 
 

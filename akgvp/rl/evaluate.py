@@ -30,7 +30,7 @@ from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
 from ..seeding import rng
 from .a3c import _autocast, torch_threads
-from .checkpoint import load_checkpoint
+from .checkpoint import load_checkpoint, load_model_state
 from .config import EvalConfig, RunConfig
 from .tde import summarize_tde, write_tde
 
@@ -204,7 +204,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
 
     ckpt = load_checkpoint(checkpoint)
     model = open_training(cfg).make_navigator()
-    model.load_state_dict(ckpt["model"])
+    load_model_state(model, ckpt, checkpoint, cfg.navigator.name)
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     tde: list[np.ndarray] = []
     with torch_threads(cfg.train.threads):
