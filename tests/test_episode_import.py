@@ -14,7 +14,7 @@ from akgvp.cli import main
 from akgvp.constants import CATEGORY_INDEX
 from akgvp.envs.episodes import SPLIT_FILES, Episode, load_episodes
 from akgvp.paths import world_paths
-from akgvp.scenes.contract import write_scene
+from akgvp.scenes.contract import load_scene, write_scene
 
 KITCHEN, LIVING = "FloorPlan22", "FloorPlan222"
 
@@ -26,7 +26,8 @@ def world(tmp_path):
     scenes = {n: bowl_scene(n, 3 + i) for i, n in enumerate((KITCHEN, LIVING, "FloorPlan21"))}
     for n, sc in scenes.items():
         write_scene(paths.scene(n), sc)
-    return tmp_path / "data", paths, scenes
+    # as the world reads them (with their on-disk digests, which the lists' headers record)
+    return tmp_path / "data", paths, {n: load_scene(paths.scene(n)) for n in scenes}
 
 
 def entry(scene, goal, state):

@@ -108,10 +108,14 @@ def load_episodes(path: str | Path, scenes: dict[str, Scene] | None = None) -> l
 def check_episodes(path: Path, episodes: list[Episode], scenes: dict[str, Scene], header: dict | None = None) -> None:
     """Each episode against the world it runs in: its scene exists (with the digest the list was
     drawn from, when the header records it), its start is a horizon-0 state of that scene from
-    which the target is reachable and not yet visible, and ``shortest`` is the scene's L*."""
-    digests = (header or {}).get("scenes") if isinstance(header, dict) else None
+    which the target is reachable and not yet visible, and ``shortest`` is the scene's L*.
+    Lists imported from the public pickles (``header.source == 'savn-pkl'``) keep the paper's
+    starts as they are: only reachability and L* are checked there, not our sampler's rule."""
+    header = header if isinstance(header, dict) else {}
+    digests = header.get("scenes")
+    ours = header.get("source") != "savn-pkl"
     for i, ep in enumerate(episodes):
-        _check_episode(path, i, ep, scenes)
+        _check_episode(path, i, ep, scenes, ours)
         if isinstance(digests, dict):
             if ep.scene not in digests:
                 raise InputError(path, f"episodes[{i}].scene", f"one of the scenes of header.scenes {sorted(digests)}", ep.scene)
@@ -120,7 +124,7 @@ def check_episodes(path: Path, episodes: list[Episode], scenes: dict[str, Scene]
                                  "(the scene changed since the list was drawn: rerun `akgvp episodes build`)", digests[ep.scene])
 
 
-def _check_episode(path: Path, i: int, ep: Episode, scenes: dict[str, Scene]) -> None:
+def _check_episode(path: Path, i: int, ep: Episode, scenes: dict[str, Scene], ours: bool = True) -> None:
     if ep.scene not in scenes:
         raise InputError(path, f"episodes[{i}].scene", f"one of the world's scenes {sorted(scenes)}", ep.scene)
     scene = scenes[ep.scene]
@@ -128,7 +132,7 @@ def _check_episode(path: Path, i: int, ep: Episode, scenes: dict[str, Scene]) ->
         raise InputError(path, f"episodes[{i}].start", f"a state index of {ep.scene} in [0, {scene.n_states})", ep.start)
     c = CATEGORY_INDEX[ep.target]
     d = float(scene.distances[ep.start, c])
-    if split_state(np.array([ep.start]))[2][0] != 0 or not 0 < d < np.inf:
+    if not (d < np.inf and (not ours or (d > 0 and split_state(np.array([ep.start]))[2][0] == 0))):
         raise InputError(path, f"episodes[{i}].start", f"a horizon-0 state of {ep.scene} from which {ep.target} is reachable "
                          "and not yet visible (is the episode in the right scene?)", ep.start)
     if int(d) != ep.shortest:
