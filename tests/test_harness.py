@@ -97,9 +97,11 @@ def setup(tmp_path: Path, empty_db: Path):
     return jobs, f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "runs"
 
 
-def all_runs(uri: str, family: str = "main") -> list:
+def all_runs(uri: str, family: str = "main", parents: bool = False) -> list:
+    """The family's runs: the variant x seed runs, or (``parents=True``) the parent runs."""
     t = Tracking(uri)
-    return t.client.search_runs([t.experiment_id(family)], max_results=1000)
+    runs = t.client.search_runs([t.experiment_id(family)], max_results=1000)
+    return [r for r in runs if (r.data.tags.get("akgvp.role") == "parent") == parents]
 
 
 def test_runs_are_logged_and_a_rerun_skips_them(setup, capsys):
@@ -116,7 +118,8 @@ def test_runs_are_logged_and_a_rerun_skips_them(setup, capsys):
     assert "RANDOM-INIT" in r.data.tags["akgvp.warning"]
     assert r.data.tags["akgvp.weights_stamp"] == "clip-rn50-tiny@random-init"
     assert r.data.tags["akgvp.git_commit"] != ""
-    assert r.data.metrics["SR"] == pytest.approx(0.6) and r.data.metrics["train_steps"] == 40
+    assert r.data.metrics["test_SR"] == pytest.approx(0.6) and r.data.metrics["train_steps"] == 40
+    assert "SR" not in r.data.metrics  # SR alone never names a number (test_ / val_)
     hist = Tracking(uri).client.get_metric_history(r.info.run_id, "train_reward")
     assert [m.step for m in sorted(hist, key=lambda m: m.step)] == [10, 20, 30, 40]
     arts = {a.path for a in Tracking(uri).client.list_artifacts(r.info.run_id)}
@@ -269,7 +272,7 @@ def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
             assert r.info.status == "KILLED" and r.data.tags["akgvp.pruned"] == "true"
         else:
             assert t.state == optuna.trial.TrialState.COMPLETE and r.info.status == "FINISHED"
-            assert r.data.metrics["SR"] == pytest.approx(t.value)
+            assert r.data.metrics["val_SR"] == pytest.approx(t.value) and "test_SR" not in r.data.metrics
     # the same study continues from its storage: two more trials, six kept
     again = sweep(spec, tmp_path / "sweep.yaml", 2, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
                   tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
@@ -324,7 +327,7 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     for o in out:
         run = t.client.get_run(o.run_id)
         assert run.info.status == "FINISHED"
-        assert 0.0 <= run.data.metrics["SR"] <= 1.0 and run.data.metrics["DTS"] >= 0.0
+        assert 0.0 <= run.data.metrics["test_SR"] <= 1.0 and run.data.metrics["test_DTS"] >= 0.0
         assert run.data.metrics["train_steps"] >= o.job.cfg.train.total_steps
         assert t.client.get_metric_history(o.run_id, "val_SR")
         assert {a.path for a in t.client.list_artifacts(o.run_id)} >= {"checkpoint", "eval"}
@@ -340,18 +343,23 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     assert len(list(reports.glob("*.png"))) == 8
 
 
-def test_dvc_hashes_become_valid_tag_keys(tmp_path: Path, monkeypatch):
+def test_dvc_hashes_of_the_runs_inputs_become_valid_tag_keys_and_outputs_are_not_tagged(tmp_path: Path, monkeypatch):
     from akgvp.harness.tracking import dvc_hashes, provenance_tags
 
+    feats = "data/synthetic/tiny/features/clip-rn50-tiny@random-init"
     (tmp_path / "dvc.lock").write_text(
         "schema: '2.0'\nstages:\n  features-clip:\n    cmd: x\n    outs:\n"
-        "    - path: data/synthetic/demo/features/clip-rn50@random-init\n      md5: abc123.dir\n")
+        f"    - path: {feats}\n      md5: abc123.dir\n"
+        "    - path: data/synthetic/demo/features/clip-rn50@random-init\n      md5: other.dir\n"
+        "  family@main:\n    cmd: y\n    outs:\n    - path: reports/demo/tables/tableI-main.md\n      md5: out1\n")
     monkeypatch.chdir(tmp_path)
-    assert dvc_hashes() == {"data/synthetic/demo/features/clip-rn50@random-init": "abc123.dir"}
+    assert dvc_hashes()[feats] == "abc123.dir"
     spec = tmp_path / "s.yaml"
     spec.write_text(SPEC)
     tags = provenance_tags(check(spec)[1][0])
-    assert tags["akgvp.dvc.data/synthetic/demo/features/clip-rn50_random-init"] == "abc123.dir"
+    assert tags["akgvp.dvc.data/synthetic/tiny/features/clip-rn50-tiny_random-init"] == "abc123.dir"
+    # only the run's inputs: not another profile's data, never the md5 of an output table
+    assert [k for k in tags if k.startswith("akgvp.dvc.")] == ["akgvp.dvc.data/synthetic/tiny/features/clip-rn50-tiny_random-init"]
 
 
 def test_a_run_busy_in_another_process_is_left_alone(setup):

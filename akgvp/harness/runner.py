@@ -21,6 +21,7 @@ from pathlib import Path
 from ..io import atomic_write_json
 from ..rl.config import RunConfig
 from ..spec import RunJob
+from .conventions import final_metrics, link_and_summarize
 from .tracking import RunTracker, Tracking
 
 
@@ -61,7 +62,7 @@ def run_one(cfg: RunConfig, run_dir: str | Path, tracking: RunTracker, backend: 
     _write_progress(run_dir, result.steps)
     ev = backend.evaluate(result.best_checkpoint, cfg, run_dir / "eval")
     metrics = {k: float(v) for k, v in ev.metrics.items() if isinstance(v, int | float)}
-    tracking.log_metrics({**metrics, "train_steps": result.steps}, result.steps)
+    tracking.log_metrics({**final_metrics(cfg, metrics), "train_steps": result.steps}, result.steps)
     tracking.log_artifact(result.best_checkpoint, "checkpoint")
     if ev.csv is not None:
         tracking.log_artifact(ev.csv, "eval")
@@ -279,6 +280,7 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
         else:
             _run_local(todo, items, board, max(1, parallel), tracking)
         board.update(0)
+    link_and_summarize(tracking, outcomes)
     return outcomes
 
 

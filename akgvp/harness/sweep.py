@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..rl.config import RunConfig
 from ..spec import ExperimentSpec, RunJob, SearchParam, deep_merge, digest, resolve, slug
+from .conventions import PARENT_TAG, final_metric, study_parent
 from .runner import Backend, run_one
 from .tracking import RunTracker, Tracking
 
@@ -52,18 +53,39 @@ def trial_config(base: RunConfig, values: dict) -> RunConfig:
     return RunConfig.model_validate(data)
 
 
+def summarize_study(tracking: Tracking, study, spec: ExperimentSpec) -> None:
+    """The study's parent run: best val objective and its parameters (after each invocation)."""
+    from .conventions import study_parent_id
+
+    parent = study_parent_id(tracking, study, f"{spec.family}-sweep")
+    if parent is None:
+        return
+    done = [t for t in study.trials if t.value is not None]
+    metrics = {"n_trials": float(len(study.trials)), "n_complete": float(len(done))}
+    if done:
+        metrics[f"val_{spec.sweep.objective}_best"] = float(study.best_value)
+        tracking.client.set_tag(parent, "akgvp.best_trial", str(study.best_trial.number))
+        for k, v in study.best_params.items():
+            tracking.client.set_tag(parent, f"akgvp.best.{k}", str(v))
+    tracking.tracker(parent).log_metrics(metrics, len(study.trials))
+    tracking.client.set_terminated(parent, "FINISHED")
+
+
 class PruningTracker(RunTracker):
     """A RunTracker that also reports the intermediate metric to the trial and prunes."""
 
     def __init__(self, uri: str, run_id: str, trial, key: str):
         super().__init__(uri, run_id)
         self.trial, self.key = trial, key
+        self.reported: set[int] = set()
 
     def log_metrics(self, metrics: dict[str, float], step: int = 0) -> None:
         import optuna
 
         super().log_metrics(metrics, step)
-        if self.key in metrics:
+        # the final evaluation (val_SR of the best checkpoint) lands on the last step, already reported
+        if self.key in metrics and int(step) not in self.reported:
+            self.reported.add(int(step))
             self.trial.report(float(metrics[self.key]), int(step))
             if self.trial.should_prune():
                 raise optuna.TrialPruned(f"{self.key}={metrics[self.key]} at step {step}")
@@ -82,10 +104,11 @@ def _objective(spec: ExperimentSpec, spec_path: Path, tracking: Tracking, runs_r
         job = RunJob(f"{spec.family}-sweep", spec.table, f"{name} trial {trial.number}", cfg.seed, cfg, d)
         action, run_id = tracking.claim(job)
         if action == "skip":  # the same configuration already finished: reuse its number
-            return float(tracking.client.get_run(run_id).data.metrics[spec.sweep.objective])
+            return final_metric(tracking.client.get_run(run_id).data.metrics, spec.sweep.objective, "val_")
         tracker = PruningTracker(tracking.uri, run_id, trial, spec.sweep.intermediate)
         tracker.start(job)
         tracking.client.set_tag(run_id, "akgvp.optuna_trial", str(trial.number))
+        tracking.client.set_tag(run_id, PARENT_TAG, study_parent(tracking, trial.study, job))
         try:
             metrics = run_one(cfg, runs_root / job.family / slug(name) / d[:12], tracker, backend)
         except optuna.TrialPruned:
@@ -115,5 +138,8 @@ def sweep(spec: ExperimentSpec, spec_path: str | Path, trials: int, *, storage: 
         pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=0),
     )
     objective = _objective(spec, Path(spec_path), Tracking(tracking_uri), Path(runs_root).resolve(), backend)
-    study.optimize(objective, n_trials=trials, catch=())
+    try:
+        study.optimize(objective, n_trials=trials, catch=())
+    finally:
+        summarize_study(Tracking(tracking_uri), study, spec)
     return study

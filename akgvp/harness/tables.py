@@ -24,7 +24,8 @@ from .tracking import RANDOM_INIT_WARNING, TAG, experiment_name
 
 METRICS: tuple[str, ...] = ("SR", "SPL", "DTS")
 PERCENT: frozenset[str] = frozenset({"SR", "SPL"})
-FINAL_KEYS: frozenset[str] = frozenset({"SR", "SPL", "DTS", "SR_L5", "SPL_L5", "train_steps"})
+FINAL_KEYS: frozenset[str] = frozenset({"SR", "SPL", "DTS", "SR_L5", "SPL_L5", "train_steps", "episodes"}
+                                       | {f"test_{m}" for m in ("SR", "SPL", "DTS", "SR_L5", "SPL_L5", "episodes")})
 
 
 def paper_tables() -> dict:
@@ -77,6 +78,12 @@ class Table:
     provenance: dict[str, str]
 
 
+def test_metric(runs: pd.DataFrame, m: str) -> pd.Series:
+    """The runs' test ``m`` (logged as ``test_<m>``; runs logged before that rule have ``<m>``)."""
+    empty = pd.Series(index=runs.index, dtype=float)
+    return runs.get(f"metrics.test_{m}", empty).combine_first(runs.get(f"metrics.{m}", empty))
+
+
 def aggregate(spec: ExperimentSpec, runs: pd.DataFrame) -> pd.DataFrame:
     """Per variant: n seeds, steps, mean and sample std of each metric (fractions / metres)."""
     rows = []
@@ -86,7 +93,7 @@ def aggregate(spec: ExperimentSpec, runs: pd.DataFrame) -> pd.DataFrame:
         steps = sub.get("metrics.train_steps", pd.Series(dtype=float)).dropna()
         row["steps"] = int(steps.mean()) if len(steps) else None
         for m in METRICS:
-            row[f"{m}_mean"], row[f"{m}_std"] = mean_std(sub.get(f"metrics.{m}", pd.Series(dtype=float)).dropna().to_numpy())
+            row[f"{m}_mean"], row[f"{m}_std"] = mean_std(test_metric(sub, m).dropna().to_numpy())
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -23,6 +23,9 @@ from ..spec import RunJob, flatten
 
 TAG = "akgvp."
 Action = Literal["skip", "resume", "new"]
+#: The experiment tag the MLflow 3 UI reads to open an experiment on its training-runs view
+#: (without it, the GenAI "traces" page); values from the UI: ``custom_model_development``.
+EXPERIMENT_KIND, KIND_TRAINING = "mlflow.experimentKind", "custom_model_development"
 RANDOM_INIT_WARNING = "RANDOM-INIT ENCODER WEIGHTS: not the paper's pretrained encoder; numbers are not comparable to the paper"
 
 
@@ -95,10 +98,52 @@ def provenance_tags(job: RunJob) -> dict[str, str]:
         "budget_steps": str(cfg.train.total_steps),
     }
     tags = {TAG + k: v for k, v in tags.items()}
-    tags.update({f"{TAG}dvc.{tag_key(p)}": h for p, h in dvc_hashes().items()})
+    inputs = input_paths(cfg)
+    tags.update({f"{TAG}dvc.{tag_key(p)}": h for p, h in dvc_hashes().items() if _same_path(p, inputs)})
+    tags.update(source_tags(job))
     if cfg.encoder.weights == "random-init":
         tags[TAG + "warning"] = RANDOM_INIT_WARNING
     return tags
+
+
+def input_paths(cfg: RunConfig) -> dict[str, Path]:
+    """The data a run reads, by role: the episode lists, the feature store and the graphs."""
+    from ..envs.episodes import SPLIT_FILES
+    from ..rl.context import run_paths
+
+    paths, tag = run_paths(cfg), weights_stamp(cfg)
+    return {"episodes": paths.episodes, "features": paths.features(tag), "graphs": paths.graphs(tag),
+            "eval_episodes": paths.episodes / SPLIT_FILES[cfg.eval.episodes]}
+
+
+def _same_path(p: str, inputs: dict[str, Path]) -> bool:
+    return any(Path(p).resolve() == q.resolve() for q in inputs.values())
+
+
+def source_tags(job: RunJob, cwd: str | Path = ".") -> dict[str, str]:
+    """MLflow's standard tags (``mlflow.source.*``, ``mlflow.user``) and the DVC experiment
+    (``$DVC_EXP_NAME``, ``$DVC_EXP_BASELINE_REV``, set by ``dvc exp run``) the run ran under."""
+    import getpass
+
+    def git(*a: str) -> str:
+        try:
+            return subprocess.run(["git", *a], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return ""
+
+    tags = {"mlflow.source.type": "LOCAL", "mlflow.source.name": f"akgvp run ({job.family}, Table {job.table})",
+            "mlflow.user": os.environ.get("USER") or getpass.getuser()}
+    head = git("rev-parse", "HEAD")
+    if head:
+        tags["mlflow.source.git.commit"] = head
+        tags["mlflow.source.git.branch"] = git("rev-parse", "--abbrev-ref", "HEAD")
+        url = git("config", "--get", "remote.origin.url")
+        if url:
+            tags["mlflow.source.git.repoURL"] = url
+    for env, key in (("DVC_EXP_NAME", "dvc.exp_name"), ("DVC_EXP_BASELINE_REV", "dvc.exp_baseline_rev")):
+        if os.environ.get(env):
+            tags[TAG + key] = os.environ[env]
+    return {k: v for k, v in tags.items() if v}
 
 
 def run_params(job: RunJob) -> dict[str, str]:
@@ -142,6 +187,9 @@ class RunTracker:
         c.update_run(self.run_id, status="RUNNING")
         c.log_batch(self.run_id, params=[Param(k, v) for k, v in run_params(job).items()],
                     tags=[RunTag(k, v) for k, v in provenance_tags(job).items()])
+        from .conventions import log_run_inputs
+
+        log_run_inputs(c, self.run_id, job.cfg)
 
     def finish(self, status: str = "FINISHED") -> None:
         self.client.set_terminated(self.run_id, status)
@@ -160,9 +208,12 @@ class Tracking:
         name = experiment_name(family)
         exp = self.client.get_experiment_by_name(name)
         if exp is not None:
+            if exp.tags.get(EXPERIMENT_KIND) != KIND_TRAINING:  # made by an older akgvp
+                self.client.set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND, KIND_TRAINING)
             return exp.experiment_id
         try:
-            return self.client.create_experiment(name, artifact_location=self._artifact_location(name))
+            return self.client.create_experiment(name, artifact_location=self._artifact_location(name),
+                                                 tags={EXPERIMENT_KIND: KIND_TRAINING})
         except Exception:  # created meanwhile by another process
             return self.client.get_experiment_by_name(name).experiment_id
 

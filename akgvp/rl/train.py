@@ -1,7 +1,8 @@
 """``train()``: A3C training of one run with validation, best-on-val selection and resume.
 
 Layout of a run folder: ``config.json`` (the RunConfig), ``checkpoints/last.pt`` (every chunk),
-``checkpoints/best.pt`` (best validation SR, ties broken by SPL; never chosen on test),
+``checkpoints/best.pt`` (best validation SR, ties broken by SPL; never chosen on test; weights
+and counters only — the optimiser state lives in ``last.pt``, the local resume checkpoint),
 ``curves.json`` (one point per chunk: train reward/SR, and val SR/SPL where validated).
 
 Work proceeds in chunks of ``train.checkpoint_every`` env steps (see :mod:`akgvp.rl.a3c`). After
@@ -177,7 +178,7 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
                 if (m["SR"], m["SPL"]) > (prog.best_sr, prog.best_spl):
                     prog.best_sr, prog.best_spl = m["SR"], m["SPL"]
                     prog.curves.append(point)
-                    _save(run_dir, BEST, shared, optimizer, prog)
+                    _save(run_dir, BEST, shared, None, prog)  # weights only: resume reads last.pt
                     prog.curves.pop()
             prog.curves.append(point)
             _save(run_dir, LAST, shared, optimizer, prog)

@@ -1,0 +1,198 @@
+"""What MLflow users expect of a run, beyond metrics: inputs as datasets, parents, metric names.
+
+- **Metric names**: a run's final evaluation is logged as ``test_SR`` / ``test_SPL`` / ... when it
+  was evaluated on a test list (``test`` or ``zeroshot-test``) and as ``val_SR`` / ... when on the
+  validation list (a sweep trial), so ``SR`` never means two things. :func:`final_metric`
+  reads a run's number back (falling back to the bare key of runs logged before this rule).
+- **Inputs**: every run logs its episode lists, feature store and graphs with
+  ``MlflowClient.log_inputs`` (the client form of ``mlflow.log_input``): a ``MetaDataset`` whose
+  digest is the DVC md5 of the folder when ``dvc.lock`` records it, else :func:`dir_digest`.
+- **Parents**: one parent run per family x variant (``Table I | AKGVP (CI)``) with the seeds'
+  runs nested under it (``mlflow.parentRunId``); it holds ``test_SR_mean`` / ``test_SR_std`` ...
+  over its FINISHED children and the family's table files. A sweep's Optuna study is one parent
+  run with its trials nested.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from ..rl.config import RunConfig
+from ..spec import RunJob
+
+PARENT_TAG = "mlflow.parentRunId"
+METRICS = ("SR", "SPL", "DTS", "SR_L5", "SPL_L5")
+
+
+def metric_prefix(cfg: RunConfig) -> str:
+    """``"val_"`` for a run evaluated on the validation list, else ``"test_"``."""
+    return "val_" if cfg.eval.episodes == "val" else "test_"
+
+
+def final_metrics(cfg: RunConfig, metrics: dict[str, float]) -> dict[str, float]:
+    """The evaluation's metrics under their logged names (``{"SR": .5} -> {"test_SR": .5}``)."""
+    p = metric_prefix(cfg)
+    return {p + k: v for k, v in metrics.items()}
+
+
+def final_metric(run_metrics: dict[str, float], name: str, prefix: str = "test_") -> float | None:
+    """``prefix + name`` of a run's logged metrics, else the bare ``name`` (older runs), else None."""
+    for key in (prefix + name, name):
+        if key in run_metrics:
+            return float(run_metrics[key])
+    return None
+
+
+# ---------------------------------------------------------------------------------------- inputs
+
+def dir_digest(path: Path) -> str:
+    """A cheap content digest of a data folder: SHA-256 over every file's relative name and size,
+    and the full bytes of its JSON files (the manifests, which hold the arrays' own sha256)."""
+    h = hashlib.sha256()
+    files = sorted(p for p in Path(path).rglob("*") if p.is_file()) if Path(path).is_dir() else [Path(path)]
+    for f in files:
+        if not f.is_file():
+            continue
+        h.update(f"{f.relative_to(path) if f != Path(path) else f.name}\0{f.stat().st_size}\0".encode())
+        if f.suffix == ".json" or f == Path(path):
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _digest(path: Path, dvc: dict[str, str]) -> str:
+    for p, md5 in dvc.items():
+        if Path(p).resolve() == path.resolve():
+            return md5
+    return dir_digest(path)
+
+
+def run_datasets(cfg: RunConfig) -> list:
+    """``DatasetInput``s of the run's inputs that exist on disk (context tag = their role)."""
+    from mlflow.data.dataset_source_registry import resolve_dataset_source
+    from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.entities import DatasetInput, InputTag
+
+    from ..envs.episodes import SPLIT_FILES
+    from .tracking import dvc_hashes, input_paths
+
+    paths, dvc = input_paths(cfg), dvc_hashes()
+    roles = {"train_val": paths["episodes"] / SPLIT_FILES["val"], cfg.eval.episodes: paths["eval_episodes"],
+             "features": paths["features"], "graphs": paths["graphs"]}
+    out = []
+    for role, path in roles.items():
+        if not path.exists():
+            continue
+        name = f"{cfg.world}/{cfg.profile}/{path.parent.name}/{path.name}"
+        ds = MetaDataset(resolve_dataset_source(str(path.resolve())), name=name, digest=_digest(path, dvc))
+        out.append(DatasetInput(ds._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", role)]))
+    return out
+
+
+def log_run_inputs(client, run_id: str, cfg: RunConfig) -> None:
+    """Log the run's datasets (a rerun logs the same name/digest again; MLflow keeps one)."""
+    datasets = run_datasets(cfg)
+    if datasets:
+        client.log_inputs(run_id, datasets=datasets)
+
+
+# --------------------------------------------------------------------------------------- parents
+
+def parent_key(jobs: list[RunJob]) -> str:
+    """Identity of a family x variant group: the sorted digests of its runs."""
+    return hashlib.sha256(json.dumps(sorted(j.digest for j in jobs)).encode()).hexdigest()[:16]
+
+
+def group_jobs(jobs: list[RunJob]) -> dict[tuple[str, str], list[RunJob]]:
+    """Jobs by (family, variant), in order of first appearance."""
+    groups: dict[tuple[str, str], list[RunJob]] = {}
+    for j in jobs:
+        groups.setdefault((j.family, j.variant), []).append(j)
+    return groups
+
+
+def parent_run(tracking, family: str, name: str, key: str, tags: dict[str, str]) -> str:
+    """Run id of the parent whose ``akgvp.parent_key`` is ``key`` (created if none)."""
+    from .tracking import TAG
+
+    exp = tracking.experiment_id(family)
+    found = tracking.client.search_runs([exp], filter_string=f"tags.`{TAG}parent_key` = '{key}'", max_results=1)
+    if found:
+        return found[0].info.run_id
+    run = tracking.client.create_run(exp, run_name=name, tags={TAG + "parent_key": key, TAG + "role": "parent", **tags})
+    return run.info.run_id
+
+
+def variant_parents(tracking, jobs: list[RunJob]) -> dict[tuple[str, str], str]:
+    """The parent run of every family x variant of ``jobs`` (found or created)."""
+    from .tracking import TAG
+
+    out = {}
+    for (family, variant), group in group_jobs(jobs).items():
+        j = group[0]
+        tags = {TAG + "family": family, TAG + "variant": variant, TAG + "table": j.table, TAG + "profile": j.cfg.profile,
+                TAG + "world": j.cfg.world, TAG + "seeds": ",".join(str(g.seed) for g in group)}
+        out[family, variant] = parent_run(tracking, family, f"Table {j.table} | {variant}", parent_key(group), tags)
+    return out
+
+
+def nest(tracking, run_ids: list[str], parent_id: str) -> None:
+    """Nest runs under ``parent_id`` (the tag MLflow's UI groups by)."""
+    for rid in run_ids:
+        tracking.client.set_tag(rid, PARENT_TAG, parent_id)
+
+
+def summarize_parent(tracking, parent_id: str, child_ids: list[str]) -> dict[str, float]:
+    """Mean and sample std (ddof=1) of the FINISHED children's test metrics onto the parent;
+    the parent ends FINISHED when every child did, else stays RUNNING (some seed still to run)."""
+    from .tables import mean_std
+
+    children = [tracking.client.get_run(r) for r in child_ids]
+    done = [r for r in children if r.info.status == "FINISHED"]
+    agg: dict[str, float] = {"n_seeds": float(len(done))}
+    for m in METRICS:
+        vals = [v for r in done if (v := final_metric(r.data.metrics, m)) is not None]
+        if vals:
+            mean, std = mean_std(vals)
+            agg[f"test_{m}_mean"] = mean
+            if len(vals) > 1:
+                agg[f"test_{m}_std"] = std
+    tracking.tracker(parent_id).log_metrics(agg, 0)
+    if len(done) == len(children):
+        tracking.client.set_terminated(parent_id, "FINISHED")
+    else:
+        tracking.client.update_run(parent_id, status="RUNNING")
+    return agg
+
+
+def link_and_summarize(tracking, outcomes) -> dict[tuple[str, str], str]:
+    """After a matrix: nest every run (skipped ones too) under its family x variant parent and
+    write the parents' mean ± std. Returns the parents' run ids."""
+    parents = variant_parents(tracking, [o.job for o in outcomes])
+    for key, parent_id in parents.items():
+        ids = [o.run_id for o in outcomes if (o.job.family, o.job.variant) == key]
+        nest(tracking, ids, parent_id)
+        summarize_parent(tracking, parent_id, ids)
+    return parents
+
+
+def study_parent(tracking, study, job: RunJob) -> str:
+    """The parent run of an Optuna study (one per study name and storage), created if none."""
+    from .tracking import TAG
+
+    tags = {TAG + "optuna_study": study.study_name, TAG + "profile": job.cfg.profile, TAG + "variant": job.variant.split(" trial ")[0]}
+    return parent_run(tracking, job.family, f"Optuna study {study.study_name}", _study_key(study), tags)
+
+
+def study_parent_id(tracking, study, family: str) -> str | None:
+    from .tracking import TAG
+
+    found = tracking.client.search_runs([tracking.experiment_id(family)],
+                                        filter_string=f"tags.`{TAG}parent_key` = '{_study_key(study)}'", max_results=1)
+    return found[0].info.run_id if found else None
+
+
+def _study_key(study) -> str:
+    """One parent per study name in the sweep's experiment (a study continued later keeps it)."""
+    return hashlib.sha256(f"optuna\0{study.study_name}".encode()).hexdigest()[:16]
