@@ -1,6 +1,7 @@
 # scenes -> episodes -> features (one per encoder) -> graph (one per encoder) -> the four
 # families, each with its table. A family's runs are logged to MLflow (mlflow.db); its stage
-# outputs are the run summary and the table files, so `dvc repro` reruns a family only when its
+# outputs are the run summary, the table files, its DVC metrics (SR/SPL/DTS per row) and plots
+# (learning curves), all under reports/<profile>/, so `dvc repro` reruns a family only when its
 # spec, its data or the table code changed, and the runner inside skips every run whose digest
 # already FINISHED (a killed repro resumes).
 vars:
@@ -58,10 +59,10 @@ stages:
       cmd: >-
         akgvp run ${item.spec} --profile ${profile} --world ${world} --weights ${weights}
         --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
-        --jobs ${jobs} --die-with-parent --summary reports/runs/${key}.json
+        --jobs ${jobs} --die-with-parent --summary reports/${profile}/runs/${key}.json
         && akgvp tables ${item.spec} --profile ${profile} --world ${world} --weights ${weights}
         --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
-        --out reports/tables
+        --out reports/${profile}/tables --metrics-dir reports/${profile}/metrics --plots-dir reports/${profile}/plots
       params: [jobs, encoder_scale, detector]
       deps:
         - ${item.spec}
@@ -71,16 +72,28 @@ stages:
         - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
         - akgvp/harness/tables.py
         - akgvp/harness/paper_tables.json
+      # Reports live per profile (reports/<profile>/...), so `dvc exp run -S profile=tiny` writes
+      # reports/tiny/ and never overwrites the committed demo reports in reports/demo/.
       outs:
-        - reports/runs/${key}.json:
+        - reports/${profile}/runs/${key}.json:
             cache: false
-        - reports/tables/${item.table}.md:
+        - reports/${profile}/tables/${item.table}.md:
             cache: false
-        - reports/tables/${item.table}.csv:
+        - reports/${profile}/tables/${item.table}.csv:
             cache: false
-        - reports/tables/${item.table}.tex:
+        - reports/${profile}/tables/${item.table}.tex:
             cache: false
-        - reports/tables/${item.table}-bars.png:
+        - reports/${profile}/tables/${item.table}-bars.png:
             cache: false
-        - reports/tables/${item.table}-curves.png:
+        - reports/${profile}/tables/${item.table}-curves.png:
             cache: false
+      # Per row: SR / SPL / DTS mean and std over seeds (fractions, metres), read from MLflow.
+      metrics:
+        - reports/${profile}/metrics/${key}.json:
+            cache: false
+      # Per row: the learning curve (val SR against env steps), averaged over seeds.
+      plots:
+        - reports/${profile}/plots/${key}:
+            cache: false
+            x: step
+            y: val_SR

@@ -14,5 +14,5 @@ imagenet_weights: random-init       # ImageNet RN50: random-init | IMAGENET1K_V2
 encoder_scale: tiny                 # tiny | full | auto (the profile's)
 tag_suffix: "-tiny"                 # encoder-tag suffix matching encoder_scale: "-tiny" (tiny) | "" (full)
 detector: oracle                    # detections of Baseline/HOZ/L-sTDE/AKGVP-released: oracle (ground truth) | none
-zones: 8                            # M of the knowledge graphs (the tiny profile's rooms need 4)
+zones: auto                         # M of the knowledge graphs; auto = the profile's (8; tiny: 4, its rooms are small)
 jobs: 2                             # runs in parallel (process pool)

@@ -34,6 +34,9 @@ class Profile:
     test_episodes_per_type: int
     #: Fixed evaluation episodes per room type, validation split.
     val_episodes_per_type: int
+    #: Default M, K-means zones per room of the knowledge graphs (``akgvp graph build --zones auto``):
+    #: HOZ's 8, but 4 for the tiny profile, whose rooms hold fewer than 8 positions.
+    zones: int = 8
 
     def scenes(self, split: str, room_types: tuple[str, ...] = ROOM_TYPES) -> list[str]:
         """Scene names of ``split`` ("train" | "val" | "test"), room types in order."""
@@ -53,7 +56,7 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     "tiny": Profile(
         name="tiny", train=(1, 2), val=(21,), test=(22,), grid_size=0.5, image_size=64,
-        room_scale=0.6, encoder_scale="tiny", test_episodes_per_type=8, val_episodes_per_type=4,
+        room_scale=0.6, encoder_scale="tiny", test_episodes_per_type=8, val_episodes_per_type=4, zones=4,
     ),
     "demo": Profile(
         name="demo", train=tuple(range(1, 9)), val=(21, 23), test=(22, 24), grid_size=0.5,

@@ -20,6 +20,19 @@ if TYPE_CHECKING:  # heavy modules (scikit-learn, torch) load only when a comman
     from .build import BuildResult
 
 
+def zones_of(value: str | int, profile) -> int:
+    """``--zones``: an integer M >= 2, or ``auto`` for the profile's default (:attr:`Profile.zones`)."""
+    if str(value) == "auto":
+        return profile.zones
+    try:
+        m = int(value)
+    except ValueError:
+        raise InputError(None, "--zones", "an integer >= 2 or 'auto'", value) from None
+    if m < 2:
+        raise InputError(None, "--zones", "an integer >= 2 or 'auto'", value)
+    return m
+
+
 def register(sub) -> None:
     p = sub.add_parser("graph", help="knowledge graphs of the training scenes (paper III-B)")
     gsub = p.add_subparsers(dest="graph_command", metavar="GRAPH_COMMAND", required=True)
@@ -30,7 +43,7 @@ def register(sub) -> None:
     b.add_argument("--encoder", default="clip-rn50", help="encoder whose object features are used")
     b.add_argument("--weights", default="random-init", help="encoder weights tag")
     b.add_argument("--scale", default="auto", choices=("auto", "full", "tiny"), help="encoder scale (auto: the profile's)")
-    b.add_argument("--zones", type=int, default=8, help="M, K-means zones per room (HOZ: 8)")
+    b.add_argument("--zones", default="auto", help="M, K-means zones per room (auto: the profile's; HOZ's 8, tiny 4)")
     b.add_argument("--epsilon", type=float, default=0.5, help="eq. 3 Manhattan threshold in metres")
     b.add_argument("--seed", type=int, default=0, help="K-means seed")
     b.add_argument("--out", default=None, help="output folder (default <data>/<world>/<profile>/graphs/<tag>)")
@@ -113,6 +126,7 @@ def run_build(args) -> int:
     from .observe import masked_detector
 
     profile = get_profile(args.profile)
+    args.zones = zones_of(args.zones, profile)
     paths = world_paths(args.world, profile.name, args.data_root)
     world = World.open(paths.scenes, profile.scenes("train"))
     scale = profile.encoder_scale if args.scale == "auto" else args.scale

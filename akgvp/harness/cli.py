@@ -69,7 +69,8 @@ def cmd_tables(args: argparse.Namespace) -> int:
     uri = default_tracking_uri(args.tracking_uri)
     for path in args.files or DEFAULT_SPECS:
         spec, jobs = load(path, args)
-        for f in tables.write(spec, jobs, uri, args.out):
+        out = args.out or Path("reports") / spec.profile / "tables"
+        for f in tables.write(spec, jobs, uri, out) + tables.write_dvc(spec, jobs, uri, args.metrics_dir, args.plots_dir):
             print(f)
     return 0
 
@@ -111,7 +112,9 @@ def register(sub) -> None:
     t = sub.add_parser("tables", help="write Tables I-IV (md, csv, tex, plots) from the MLflow runs")
     t.add_argument("files", nargs="*", help=f"spec files (default: {' '.join(DEFAULT_SPECS)})")
     _matrix_args(t)
-    t.add_argument("--out", type=Path, default=Path("reports/tables"))
+    t.add_argument("--out", type=Path, help="table folder (default reports/<profile>/tables: a run at another profile never overwrites the committed demo tables)")
+    t.add_argument("--metrics-dir", type=Path, help="also write <dir>/<family>.json: SR/SPL/DTS mean and std per row (DVC metrics)")
+    t.add_argument("--plots-dir", type=Path, help="also write <dir>/<family>/<row>.csv: learning curves averaged over seeds (DVC plots)")
     t.set_defaults(func=cmd_tables)
 
     w = sub.add_parser("sweep", help="Optuna over a spec's searchable hyperparameters (val SR)")

@@ -166,9 +166,20 @@ def summarize_parent(tracking, parent_id: str, child_ids: list[str]) -> dict[str
     return agg
 
 
+def fill_skipped_metrics(tracking, outcomes) -> None:
+    """A skipped run's outcome gets the evaluation metrics its FINISHED MLflow run holds (so the
+    run summary of a rerun that skips everything still states each run's numbers)."""
+    for o in outcomes:
+        if o.action == "skip" and not o.metrics:
+            logged = tracking.client.get_run(o.run_id).data.metrics
+            p = metric_prefix(o.job.cfg)
+            o.metrics = {m: v for m in (*METRICS, "episodes") if (v := final_metric(logged, m, p)) is not None}
+
+
 def link_and_summarize(tracking, outcomes) -> dict[tuple[str, str], str]:
     """After a matrix: nest every run (skipped ones too) under its family x variant parent and
     write the parents' mean ± std. Returns the parents' run ids."""
+    fill_skipped_metrics(tracking, outcomes)
     parents = variant_parents(tracking, [o.job for o in outcomes])
     for key, parent_id in parents.items():
         ids = [o.run_id for o in outcomes if (o.job.family, o.job.variant) == key]

@@ -172,9 +172,12 @@ class _Board:
             TimeElapsedColumn,
         )
 
+        from ..progress import interactive
+
         self.outcomes, self.runs_root = outcomes, runs_root
+        self.plain = _PlainBoard(outcomes, runs_root) if show and not interactive() else None
         self.progress = Progress(TextColumn("[bold]runs"), BarColumn(), MofNCompleteColumn(),
-                                 TextColumn("{task.fields[status]}"), TimeElapsedColumn(), disable=not show)
+                                 TextColumn("{task.fields[status]}"), TimeElapsedColumn(), disable=not show or self.plain is not None)
         self.task = self.progress.add_task("runs", total=len(outcomes), status="")
         self._last: tuple[float, int] | None = None
 
@@ -197,6 +200,37 @@ class _Board:
         status = (f"done {count['finished']}  running {running}  failed {count['failed']}  "
                   f"skipped {count['skipped']}  {rate:,.0f} steps/s")
         self.progress.update(self.task, completed=count["finished"] + count["failed"] + count["skipped"], status=status)
+        if self.plain is not None:
+            self.plain.update(count, running, steps)
+
+
+class _PlainBoard:
+    """The board as plain log lines when stderr is not a terminal (:mod:`akgvp.progress`):
+    runs done / running / failed / skipped, env steps summed over the runs, steps/s and ETA."""
+
+    def __init__(self, outcomes: list[Outcome], runs_root: Path):
+        from ..progress import every_s
+
+        self.outcomes, self.every, self.t0, self.last = outcomes, every_s(), time.monotonic(), -float("inf")
+        self.total = sum(o.job.cfg.train.total_steps for o in outcomes if o.action != "skip")
+        self.first_steps: int | None = None
+
+    def update(self, count: dict[str, int], running: int, steps: int) -> None:
+        import sys
+
+        from ..progress import eta
+
+        now = time.monotonic()
+        self.first_steps = steps if self.first_steps is None else self.first_steps
+        ended = sum(count.values()) == len(self.outcomes)
+        if not ended and now - self.last < self.every:
+            return
+        self.last = now
+        rate = (steps - self.first_steps) / (now - self.t0) if now > self.t0 else 0.0
+        print(f"[runs] {sum(count.values())}/{len(self.outcomes)} ended: {count['finished']} finished, "
+              f"{running} running, {count['failed']} failed, {count['skipped']} skipped  "
+              f"{steps:,}/{self.total:,} steps  {rate:,.0f} steps/s  ETA {eta(self.total - steps, rate)}",
+              file=sys.stderr, flush=True)
 
 
 def _settle(o: Outcome, fut) -> None:

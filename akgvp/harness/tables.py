@@ -268,3 +268,61 @@ def write(spec: ExperimentSpec, jobs: list[RunJob], uri: str, out_dir: str | Pat
     plot_bars(t, bars)
     plot_curves(t, load_runs(uri, spec, jobs), uri, curves)
     return [*files, bars, curves]
+
+
+# ------------------------------------------------------------------------- DVC metrics and plots
+
+def _num(x) -> float | None:
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
+def dvc_metrics(t: Table) -> dict:
+    """Per row: SR / SPL / DTS mean and sample std over seeds (fractions and metres, as logged in
+    MLflow; the tables print SR and SPL in %), and the number of seeds found. ``std`` is null for
+    fewer than two seeds (JSON has no NaN)."""
+    out = {}
+    for _, s in t.stats.iterrows():
+        row: dict = {"n": int(s["n"])}
+        for m in METRICS:
+            row[m], row[f"{m}_std"] = _num(s[f"{m}_mean"]), _num(s[f"{m}_std"])
+        out[s["variant"]] = row
+    return out
+
+
+def curve_frames(t: Table, runs: pd.DataFrame, uri: str, keys: tuple[str, ...] = ("val_SR", "val_SPL", "train_reward")) -> dict[str, pd.DataFrame]:
+    """Per row (by slug): the learning curve averaged over its seeds, one line per logged step."""
+    from mlflow.tracking import MlflowClient
+
+    from ..spec import slug
+
+    client, out = MlflowClient(uri), {}
+    for v in t.spec.variants:
+        sub = runs[runs[f"tags.{TAG}variant"] == v.name] if len(runs) else runs
+        points = [{"step": m.step, "key": key, "value": m.value} for run_id in sub.get("run_id", [])
+                  for key in keys for m in client.get_metric_history(run_id, key)]
+        if not points:
+            continue
+        frame = pd.DataFrame(points).groupby(["step", "key"])["value"].mean().unstack("key").reset_index()
+        out[slug(v.name)] = frame[["step", *[k for k in keys if k in frame]]]
+    return out
+
+
+def write_dvc(spec: ExperimentSpec, jobs: list[RunJob], uri: str, metrics_dir: str | Path | None, plots_dir: str | Path | None) -> list[Path]:
+    """``<metrics_dir>/<family>.json`` (``metrics:`` of dvc.yaml) and ``<plots_dir>/<family>/<row>.csv``
+    (``plots:``, x = step, y = val_SR), both from MLflow, so a rerun that skips every run keeps them."""
+    t, written = build(spec, jobs, uri), []
+    if metrics_dir is not None:
+        path = Path(metrics_dir) / f"{spec.family}.json"
+        atomic_write_bytes(path, (json.dumps(dvc_metrics(t), indent=2) + "\n").encode())
+        written.append(path)
+    if plots_dir is not None:
+        folder = Path(plots_dir) / spec.family
+        folder.mkdir(parents=True, exist_ok=True)
+        frames = curve_frames(t, load_runs(uri, spec, jobs), uri)
+        for stale in folder.glob("*.csv"):
+            if stale.stem not in frames:
+                stale.unlink()
+        for name, frame in frames.items():
+            atomic_write_bytes(folder / f"{name}.csv", frame.to_csv(index=False).encode())
+            written.append(folder / f"{name}.csv")
+    return written

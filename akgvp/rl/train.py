@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from ..errors import InputError
 from ..io import atomic_write_json
+from ..progress import step_bar
 from ..seeding import seed_everything
 from .a3c import Learner, SharedAdam, torch_threads, worker_main
 from .checkpoint import load_checkpoint, save_checkpoint, set_rng_states
@@ -161,7 +161,7 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
         pool = _Pool(cfg, shared, optimizer)
     else:
         learner = Learner(cfg, ctx.world, ctx.builder, shared, shared, optimizer, 0)
-    bar = tqdm(total=tc.total_steps, initial=prog.steps, unit="step", desc=f"train {cfg.navigator.name}", dynamic_ncols=True, leave=False)
+    bar = step_bar(tc.total_steps, prog.steps, f"train {cfg.navigator.name} seed {cfg.seed}")
     try:
         while prog.steps < tc.total_steps:
             start = prog.steps

@@ -1,0 +1,174 @@
+"""MLflow / DVC conventions a user of those tools expects (issue 17), with the fake backend."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from test_harness import FAKE, SPEC, SWEEP, all_runs, sweep_evaluate, sweep_train
+
+from akgvp.harness.runner import Backend, run_jobs
+from akgvp.harness.tracking import EXPERIMENT_KIND, KIND_TRAINING, Tracking
+from akgvp.spec import check
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+@pytest.fixture(scope="module")
+def empty_db(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("mlflow") / "empty.db"
+    Tracking(f"sqlite:///{path}").client.search_experiments()
+    return path
+
+
+@pytest.fixture
+def setup(tmp_path: Path, empty_db: Path, monkeypatch):
+    """A spec, a fresh database and the run's input data (episode lists, a store, graphs) in cwd."""
+    monkeypatch.chdir(tmp_path)
+    base = tmp_path / "data" / "synthetic" / "tiny"
+    (base / "episodes").mkdir(parents=True)
+    for split in ("val", "test"):
+        (base / "episodes" / f"{split}.json").write_text(json.dumps([{"split": split}]))
+    for kind in ("features", "graphs"):
+        (base / kind / "clip-rn50-tiny@random-init").mkdir(parents=True)
+        (base / kind / "clip-rn50-tiny@random-init" / "manifest.json").write_text(json.dumps({"kind": kind}))
+    (tmp_path / "spec.yaml").write_text(SPEC)
+    shutil.copy(empty_db, tmp_path / "mlflow.db")
+    _, jobs = check(tmp_path / "spec.yaml")
+    return jobs, f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "runs"
+
+
+def test_experiment_is_tagged_to_open_on_training_runs(setup):
+    jobs, uri, runs_root = setup
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    exp = Tracking(uri).client.get_experiment_by_name("akgvp-main")
+    assert exp.tags[EXPERIMENT_KIND] == KIND_TRAINING == "custom_model_development"
+
+
+def test_an_experiment_made_without_the_kind_gets_it(setup):
+    _, uri, _ = setup
+    t = Tracking(uri)
+    t.client.create_experiment("akgvp-main")
+    t.experiment_id("main")
+    assert t.client.get_experiment_by_name("akgvp-main").tags[EXPERIMENT_KIND] == KIND_TRAINING
+
+
+def test_standard_source_tags_and_the_dvc_experiment(setup, monkeypatch):
+    jobs, uri, runs_root = setup
+    monkeypatch.setenv("DVC_EXP_NAME", "tiny-exp")
+    monkeypatch.setenv("DVC_EXP_BASELINE_REV", "a" * 40)
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])  # a git checkout
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    tags = all_runs(uri)[0].data.tags
+    assert len(tags["mlflow.source.git.commit"]) == 40 and "+" not in tags["mlflow.source.git.commit"]
+    assert tags["mlflow.source.type"] == "LOCAL" and tags["mlflow.source.name"].startswith("akgvp run")
+    assert tags["mlflow.user"]
+    assert tags["akgvp.dvc.exp_name"] == "tiny-exp" and tags["akgvp.dvc.exp_baseline_rev"] == "a" * 40
+
+
+def test_inputs_are_logged_as_datasets_with_digests(setup):
+    jobs, uri, runs_root = setup
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    run = all_runs(uri)[0]
+    got = {d.tags[0].value: d.dataset for d in run.inputs.dataset_inputs}
+    assert set(got) == {"train_val", "test", "features", "graphs"}
+    assert got["features"].name == "synthetic/tiny/features/clip-rn50-tiny@random-init"
+    assert got["test"].name == "synthetic/tiny/episodes/test.json"
+    assert len({d.digest for d in got.values()}) == 4 and all(d.digest for d in got.values())
+    # a rerun of a resumed run logs them again: still one of each
+    Tracking(uri).tracker(run.info.run_id).start(jobs[0])
+    again = Tracking(uri).client.get_run(run.info.run_id)
+    assert len(again.inputs.dataset_inputs) == 4
+
+
+def test_parent_per_variant_holds_mean_and_std_of_its_nested_seeds(setup):
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    parents = {r.info.run_name: r for r in all_runs(uri, parents=True)}
+    assert set(parents) == {"Table I | Alpha", "Table I | Beta"}
+    beta = parents["Table I | Beta"]
+    assert beta.info.status == "FINISHED"
+    children = [r for r in all_runs(uri) if r.data.tags["akgvp.variant"] == "Beta"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {beta.info.run_id}
+    assert beta.data.metrics["test_SR_mean"] == pytest.approx(0.55)  # seeds 0 and 1: 0.5, 0.6
+    assert beta.data.metrics["test_SR_std"] == pytest.approx(0.0707107, rel=1e-5)
+    assert beta.data.metrics["n_seeds"] == 2
+    # a rerun that skips every run finds the same parents and keeps their numbers
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    again = {r.info.run_name: r for r in all_runs(uri, parents=True)}
+    assert len(all_runs(uri, parents=True)) == 2
+    assert again["Table I | Beta"].info.run_id == beta.info.run_id
+    assert again["Table I | Beta"].data.metrics["test_SR_mean"] == pytest.approx(0.55)
+
+
+def test_sweep_is_a_parent_run_with_its_trials_nested(setup, tmp_path: Path):
+    from akgvp.harness.sweep import sweep
+    from akgvp.spec import load_spec
+
+    _, uri, runs_root = setup
+    (tmp_path / "sweep.yaml").write_text(SPEC + SWEEP)
+    spec = load_spec(tmp_path / "sweep.yaml")
+    study = sweep(spec, tmp_path / "sweep.yaml", 3, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
+                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    parents = all_runs(uri, "main-sweep", parents=True)
+    assert len(parents) == 1 and parents[0].data.tags["akgvp.optuna_study"] == study.study_name
+    trials = all_runs(uri, "main-sweep")
+    assert len(trials) == 3 and {r.data.tags["mlflow.parentRunId"] for r in trials} == {parents[0].info.run_id}
+    assert parents[0].data.metrics["val_SR_best"] == pytest.approx(study.best_value)
+    for r in trials:
+        assert "SR" not in r.data.metrics and "test_SR" not in r.data.metrics  # validation only
+
+
+def test_progress_outside_a_terminal_is_plain_lines(setup, capsys, monkeypatch):
+    import re
+
+    from akgvp.progress import PlainProgress, step_bar
+
+    monkeypatch.setenv("AKGVP_PROGRESS_EVERY", "0")
+    bar = step_bar(100, 0, "train x")
+    assert isinstance(bar, PlainProgress)  # capsys' stderr is no TTY
+    for _ in range(4):
+        bar.update(25)
+        bar.set_postfix(reward="0.10")
+    bar.close()
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=True)
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\x1b[" not in err  # no carriage returns, no terminal escapes
+    lines = err.strip().splitlines()
+    assert re.fullmatch(r"\[train x\] 100/100 steps \(100%\)  [\d,.]+ steps/s  ETA \S+  reward=0.10", lines[3])
+    board = [ln for ln in lines if ln.startswith("[runs]")]
+    assert board and re.fullmatch(r"\[runs\] 4/4 ended: 4 finished, 0 running, 0 failed, 0 skipped  "
+                                  r"[\d,]+/160 steps  [\d,]+ steps/s  ETA \S+", board[-1])
+    assert max(len(ln) for ln in lines) < 200
+
+
+def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_numbers(setup, tmp_path: Path):
+    import pandas as pd
+
+    from akgvp.harness import tables
+    from akgvp.harness.runner import write_summary
+    from akgvp.spec import load_spec
+
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    again = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert [o.action for o in again] == ["skip"] * 4
+    write_summary(tmp_path / "summary.json", again)
+    summary = json.loads((tmp_path / "summary.json").read_text())["runs"]
+    assert [r["metrics"]["SR"] for r in summary] == pytest.approx([0.1, 0.2, 0.5, 0.6])
+
+    spec = load_spec(tmp_path / "spec.yaml")
+    files = tables.write_dvc(spec, jobs, uri, tmp_path / "metrics", tmp_path / "plots")
+    m = json.loads((tmp_path / "metrics" / "main.json").read_text())
+    assert set(m) == {"Alpha", "Beta"}
+    assert m["Beta"]["SR"] == pytest.approx(0.55) and m["Beta"]["SR_std"] == pytest.approx(0.0707107, rel=1e-5)
+    assert m["Alpha"]["SPL"] == pytest.approx(0.075) and m["Alpha"]["DTS"] == pytest.approx(0.85) and m["Alpha"]["n"] == 2
+    curve = pd.read_csv(tmp_path / "plots" / "main" / "beta.csv")
+    assert list(curve["step"]) == [10, 20, 30, 40] and "train_reward" in curve
+    assert curve["train_reward"].tolist() == pytest.approx([0.6, 0.7, 0.8, 0.9])  # mean of seeds 0 and 1
+    assert curve["val_SR"].dropna().tolist() == pytest.approx([0.25, 0.5])
+    assert len(files) == 3
