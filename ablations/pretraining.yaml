@@ -12,7 +12,10 @@ defaults:
   navigator: {name: akgvp-ci, options: {done_gate: true}}   # released action_at_scale
 budget:
   tiny:        # the test suite: seconds
-    train: {total_steps: 300, workers: 1, envs_per_worker: 4, val_every: 150, checkpoint_every: 150}
+    # a wiring check, not a learning one: at lr 1e-4 and 50-step rollouts 300 steps leave every
+    # policy uniform and each row's episodes byte-identical to Random's; lr 1e-2 with 10-step
+    # rollouts moves each row off uniform through its own inputs (tests/test_conventions.py)
+    train: {total_steps: 300, workers: 1, envs_per_worker: 4, rollout: 10, lr: 1.0e-2, val_every: 150, checkpoint_every: 150}
     eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
   demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds. 30k steps is 0.02 % of the
                # paper's budget, so lr is 10x the released 1e-4 and updates come every 10 steps

@@ -8,7 +8,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from test_harness import FAKE, SPEC, SWEEP, all_runs, sweep_evaluate, sweep_train
+from test_harness import FAKE, SPEC, SWEEP, all_runs, sweep_evaluate, sweep_train, tiny_data  # noqa: F401, F811
 
 from akgvp.harness.runner import Backend, run_jobs
 from akgvp.harness.tracking import EXPERIMENT_KIND, KIND_TRAINING, Tracking
@@ -172,3 +172,34 @@ def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_num
     assert curve["train_reward"].tolist() == pytest.approx([0.6, 0.7, 0.8, 0.9])  # mean of seeds 0 and 1
     assert curve["val_SR"].dropna().tolist() == pytest.approx([0.25, 0.5])
     assert len(files) == 3
+
+
+@pytest.mark.slow
+def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_only(tiny_data, tmp_path: Path, empty_db: Path):  # noqa: F811
+    """Random, Baseline and AKGVP (CI) of Table I, seed 0, real train/evaluate at the tiny budget:
+    their evaluations on the same episodes must not be identical (the tiny profile once left every
+    policy uniform, so all rows had byte-identical episodes.csv)."""
+    import pandas as pd
+    import torch
+
+    from akgvp.rl.checkpoint import load_checkpoint
+    from akgvp.spec import expand, with_overrides
+
+    torch.set_num_threads(1)
+    rel = Path(__file__).resolve().parents[1] / "experiments" / "main.yaml"
+    spec, _ = check(rel)
+    spec = with_overrides(spec, profile="tiny", seeds=[0], variants=["Random", "Baseline", "AKGVP (CI)"], data_root=tiny_data)
+    jobs = expand(spec, rel)
+    shutil.copy(empty_db, tmp_path / "mlflow.db")
+    out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}",
+                   executor="inline", show_progress=False)
+    assert [o.status for o in out] == ["finished"] * 3, [o.error for o in out]
+    evals = {o.job.variant: pd.read_csv(o.job.run_dir(tmp_path / "runs") / "eval" / "episodes.csv") for o in out}
+    names = list(evals)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            assert list(evals[a]["episode"]) == list(evals[b]["episode"])  # the same fixed episodes
+            assert list(evals[a]["actions"]) != list(evals[b]["actions"]), f"{a} and {b} took identical actions"
+    for o in out:
+        best = load_checkpoint(o.job.run_dir(tmp_path / "runs") / "checkpoints" / "best.pt")
+        assert best["optimizer"] is None and best["model"]  # weights only; last.pt keeps the optimiser

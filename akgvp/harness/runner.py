@@ -227,9 +227,10 @@ class _PlainBoard:
             return
         self.last = now
         rate = (steps - self.first_steps) / (now - self.t0) if now > self.t0 else 0.0
+        total = max(self.total, steps)  # a chunk may overshoot a run's budget
         print(f"[runs] {sum(count.values())}/{len(self.outcomes)} ended: {count['finished']} finished, "
               f"{running} running, {count['failed']} failed, {count['skipped']} skipped  "
-              f"{steps:,}/{self.total:,} steps  {rate:,.0f} steps/s  ETA {eta(self.total - steps, rate)}",
+              f"{steps:,}/{total:,} steps  {rate:,.0f} steps/s  ETA {eta(total - steps, rate)}",
               file=sys.stderr, flush=True)
 
 
