@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -200,6 +202,54 @@ def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_on
         for b in names[i + 1:]:
             assert list(evals[a]["episode"]) == list(evals[b]["episode"])  # the same fixed episodes
             assert list(evals[a]["actions"]) != list(evals[b]["actions"]), f"{a} and {b} took identical actions"
+    t = Tracking(f"sqlite:///{tmp_path / 'mlflow.db'}")
     for o in out:
         best = load_checkpoint(o.job.run_dir(tmp_path / "runs") / "checkpoints" / "best.pt")
         assert best["optimizer"] is None and best["model"]  # weights only; last.pt keeps the optimiser
+        # every evaluated run logs the recording of the fixed episodes 0, 3, 7 of its list
+        arts = [a.path for a in t.client.list_artifacts(o.run_id, "rerun")]
+        assert arts == ["rerun/test-ep0-3-7.rrd"], arts
+        rrd = o.job.run_dir(tmp_path / "runs") / "eval" / "rerun" / "test-ep0-3-7.rrd"
+        printed = subprocess.run([shutil.which("rerun") or str(Path(sys.executable).with_name("rerun")), "rrd", "print", str(rrd)],
+                                 capture_output=True, text=True, check=True).stdout
+        assert all(f"ep{e:04d}/" in printed for e in (0, 3, 7)), printed[:500]
+
+
+def test_map_labels_do_not_overlap_and_the_target_keeps_its_label():
+    import numpy as np
+
+    from akgvp.viz.record import LABEL_CHAR_W, LABEL_H, place_labels
+
+    rng = np.random.default_rng(0)
+    anchors = rng.uniform(0, 120, size=(30, 2)).astype(np.float32)  # crowded: 30 labels in 120 px
+    texts = [f"Object{i % 7}" for i in range(30)]
+    priority = [i == 29 for i in range(30)]
+    at = place_labels(anchors, texts, priority=priority)
+    assert not np.isnan(at[29]).any() and np.allclose(at[29], anchors[29])  # the target: at its box
+    kept = [i for i in range(30) if not np.isnan(at[i, 0])]
+    assert len(kept) >= 10
+    for a in kept:
+        for b in kept:
+            if a < b:
+                wa, wb = LABEL_CHAR_W * len(texts[a]), LABEL_CHAR_W * len(texts[b])
+                apart_u = abs(at[a, 0] - at[b, 0]) >= (wa + wb) / 2 - 1e-3
+                apart_v = abs(at[a, 1] - at[b, 1]) >= LABEL_H - 1e-3
+                assert apart_u or apart_v, (a, b)
+
+
+def test_subgoal_marker_is_shown_when_its_zone_has_no_cell_in_the_scene():
+    import numpy as np
+
+    from akgvp.viz.record import zone_mark
+    from akgvp.viz.zones import ZoneLayout
+
+    centers = np.array([[10.0, 20.0], [np.nan, np.nan]], dtype=np.float32)
+
+    class Ctx:
+        zones = ZoneLayout(np.zeros(3, dtype=np.int64), centers, np.ones((2, 2)))
+
+    here, note = zone_mark(Ctx, 0, "subgoal")
+    assert np.allclose(here, [10.0, 20.0]) and note == ""
+    there, note = zone_mark(Ctx, 1, "subgoal")
+    assert np.isfinite(there).all() and "no cell" in note
+    assert not np.allclose(zone_mark(Ctx, 1, "current")[0], there)  # Z_C and Z_S do not cover each other

@@ -22,6 +22,7 @@ from ..io import atomic_write_json
 from ..rl.config import RunConfig
 from ..spec import RunJob
 from .conventions import final_metrics, link_and_summarize
+from .recordings import evaluate_recorded
 from .tracking import RunTracker, Tracking
 
 
@@ -29,7 +30,8 @@ from .tracking import RunTracker, Tracking
 class Backend:
     """The train and evaluate functions a run calls (the real ones unless a test passes others).
 
-    ``train(cfg, run_dir, log=, resume=) -> TrainResult``; ``evaluate(checkpoint, cfg, out_dir) -> EvalResult``.
+    ``train(cfg, run_dir, log=, resume=) -> TrainResult``; ``evaluate(checkpoint, cfg, out_dir, record=)
+    -> EvalResult`` (``record``: episode indices whose traces to keep, :mod:`.recordings`).
     """
 
     train: Callable
@@ -60,7 +62,7 @@ def run_one(cfg: RunConfig, run_dir: str | Path, tracking: RunTracker, backend: 
 
     result = backend.train(cfg, run_dir, log=log, resume=True)
     _write_progress(run_dir, result.steps)
-    ev = backend.evaluate(result.best_checkpoint, cfg, run_dir / "eval")
+    ev = evaluate_recorded(backend.evaluate, result.best_checkpoint, cfg, run_dir / "eval")
     metrics = {k: float(v) for k, v in ev.metrics.items() if isinstance(v, int | float)}
     tracking.log_metrics({**final_metrics(cfg, metrics), "train_steps": result.steps}, result.steps)
     tracking.log_artifact(result.best_checkpoint, "checkpoint")

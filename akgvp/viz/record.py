@@ -12,11 +12,13 @@ path                        when         what
 ``<root>/map/graph/edges``  static       LineStrips2D between zone nodes, width ~ eq.-3 weight
 ``<root>/map/graph/nodes``  static       Points2D, zone nodes labelled Z0..Z(M-1)
 ``<root>/map/graph/target`` static       Points2D, the target zone Z_T
-``<root>/map/objects``      static       Boxes2D, every object, labelled by category
+``<root>/map/objects``      static       Boxes2D, every object
+``<root>/map/object_labels`` static      Points2D labels by category, placed not to overlap
 ``<root>/map/target``       static       Boxes2D, the target's instances (red, thick)
 ``<root>/map/start``        static       Points2D, the start (blue circle)
 ``<root>/map/graph/current`` per step    Points2D, the current zone Z_C
-``<root>/map/graph/subgoal`` per step    Points2D, the sub-goal zone Z_S
+``<root>/map/graph/subgoal`` per step    Points2D, the sub-goal zone Z_S (top-left corner when
+                                         its zone has no cell in the scene; always shown)
 ``<root>/map/trajectory``   per step     LineStrips2D, the path so far
 ``<root>/map/agent``        per step     Arrows2D, position and heading
 ``<root>/map/failures``     on detection Points2D, spinning / stuck / premature-stop / timeout
@@ -140,14 +142,44 @@ def check_trace(trace: EpisodeTrace, scene: Scene) -> None:
         raise ValueError(f"trace.target: expected one of the 22 categories, got {trace.target!r}")
 
 
+#: Size of a map label in pixels as the viewer draws it at 1:1 (a little generous).
+LABEL_CHAR_W, LABEL_H = 7.0, 14.0
+
+
+def place_labels(anchors: np.ndarray, texts: Sequence[str], priority: Sequence[bool] | None = None,
+                 max_shift: int = 4) -> np.ndarray:
+    """Positions ``(N, 2)`` for labels so that no two label boxes (``LABEL_CHAR_W`` px per character
+    x ``LABEL_H``) overlap: each label, high ``priority`` first, tries its anchor then shifts of one
+    label height up/down (up to ``max_shift``); one with no free slot is dropped (a NaN row)."""
+    n = len(texts)
+    out = np.full((n, 2), np.nan, dtype=np.float32)
+    placed: list[tuple[float, float, float, float]] = []
+    order = sorted(range(n), key=lambda i: (not (priority or [False] * n)[i], i))
+    shifts = [0] + [s * d for s in range(1, max_shift + 1) for d in (-1, 1)]
+    for i in order:
+        w, (u, v) = LABEL_CHAR_W * len(texts[i]), anchors[i]
+        for k in shifts:
+            box = (u - w / 2, v + k * LABEL_H - LABEL_H / 2, u + w / 2, v + k * LABEL_H + LABEL_H / 2)
+            if all(box[2] <= b[0] or b[2] <= box[0] or box[3] <= b[1] or b[3] <= box[1] for b in placed):
+                placed.append(box)
+                out[i] = (u, v + k * LABEL_H)
+                break
+    return out
+
+
 def _log_objects(rec: rr.RecordingStream, root: str, ctx: EpisodeContext, target: str) -> None:
     objs = ctx.scene.objects
     centers = np.array([[o.position[0], o.position[2]] for o in objs])
     sizes = np.array([[o.size[0], o.size[2]] for o in objs])
     mins, wh = ctx.smap.box(centers, np.maximum(sizes, 0.15))
-    labels = [o.category for o in objs]
-    rec.log(f"{root}/map/objects", rr.Boxes2D(mins=mins, sizes=wh, labels=labels, colors=(70, 70, 70),
-                                              show_labels=True, draw_order=20.0), static=True)
+    rec.log(f"{root}/map/objects", rr.Boxes2D(mins=mins, sizes=wh, colors=(70, 70, 70), draw_order=20.0), static=True)
+    texts, anchors = [o.category for o in objs], mins + wh / 2
+    at = place_labels(anchors, texts, priority=[o.category == target for o in objs])
+    keep = np.flatnonzero(~np.isnan(at[:, 0]))
+    if keep.size:  # labels as points placed apart (Boxes2D draws each label at its box: they overlap)
+        rec.log(f"{root}/map/object_labels", rr.Points2D(at[keep], radii=0.5, colors=(70, 70, 70),
+                                                         labels=[texts[i] for i in keep], show_labels=True,
+                                                         draw_order=22.0), static=True)
     hit = [i for i, o in enumerate(objs) if o.category == target]
     if hit:
         rec.log(f"{root}/map/target", rr.Boxes2D(mins=mins[hit], sizes=wh[hit], colors=FAILURE_COLOR, radii=3.0,
@@ -200,11 +232,21 @@ def _log_zone_marks(rec: rr.RecordingStream, root: str, ctx: EpisodeContext, tr:
         if zones is None or ctx.zones is None or t >= len(zones):
             continue
         m = int(zones[t])
-        c = ctx.zones.centers[m]
-        if not np.isnan(c[0]):
-            ring = (0, 0, 0) if name == "current" else (255, 0, 200)
-            rec.log(f"{root}/map/graph/{name}", rr.Points2D([c], radii=10.0, colors=ring, labels=[f"{label}=Z{m}"],
-                                                          show_labels=True, draw_order=33.0))
+        c, text = zone_mark(ctx, m, name)
+        ring = (0, 0, 0) if name == "current" else (255, 0, 200)
+        rec.log(f"{root}/map/graph/{name}", rr.Points2D([c], radii=10.0, colors=ring, labels=[f"{label}=Z{m}{text}"],
+                                                      show_labels=True, draw_order=33.0))
+
+
+def zone_mark(ctx: EpisodeContext, m: int, name: str) -> tuple[np.ndarray, str]:
+    """Where the Z_C / Z_S marker of zone ``m`` goes: its node, or, for a zone with no cell in this
+    scene (its graph node has no position here), a fixed spot in the map's top-left corner with
+    ``" (no cell here)"`` — the marker is always shown, never silently dropped."""
+    c = ctx.zones.centers[m]
+    if not np.isnan(c[0]):
+        return c, ""
+    slot = 0 if name == "current" else 1
+    return np.array([14.0, 14.0 + 24.0 * slot], dtype=np.float32), " (no cell here)"
 
 
 def _log_step(rec: rr.RecordingStream, item: RecordItem, t: int, px: np.ndarray, heading: np.ndarray, jpeg_quality: int) -> int:
