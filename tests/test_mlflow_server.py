@@ -72,9 +72,13 @@ def test_server_on_loopback_receives_a_run(server, tmp_path: Path):
                    backend=FAKE, show_progress=False)
     assert out[0].status == "finished"
     t = Tracking(url)
-    runs = t.client.search_runs([t.experiment_id("main")])
+    everything = t.client.search_runs([t.experiment_id("main")])
+    runs = [r for r in everything if r.data.tags.get("akgvp.role") != "parent"]
     assert [r.info.run_name for r in runs] == ["Table I | Alpha | seed 0"]
-    assert runs[0].info.status == "FINISHED" and runs[0].data.metrics["SR"] == pytest.approx(0.1)
+    assert runs[0].info.status == "FINISHED" and runs[0].data.metrics["test_SR"] == pytest.approx(0.1)
+    parent = [r for r in everything if r.data.tags.get("akgvp.role") == "parent"]
+    assert [r.info.run_name for r in parent] == ["Table I | Alpha"]
+    assert runs[0].data.tags["mlflow.parentRunId"] == parent[0].info.run_id
     assert {a.path for a in t.client.list_artifacts(runs[0].info.run_id)} == {"checkpoint", "eval"}
     assert list((tmp_path / "artifacts").rglob("episodes.csv"))  # proxied into the server's store
     again = run_jobs(jobs[:1], runs_root=tmp_path / "runs", tracking_uri=url, executor="inline",
