@@ -206,6 +206,7 @@ def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_on
     for o in out:
         best = load_checkpoint(o.job.run_dir(tmp_path / "runs") / "checkpoints" / "best.pt")
         assert best["optimizer"] is None and best["model"]  # weights only; last.pt keeps the optimiser
+        assert not (o.job.run_dir(tmp_path / "runs") / "checkpoints" / "last.pt").exists()  # dropped once FINISHED
         # every evaluated run logs the recording of the fixed episodes 0, 3, 7 of its list
         arts = [a.path for a in t.client.list_artifacts(o.run_id, "rerun")]
         assert arts == ["rerun/test-ep0-3-7.rrd"], arts
