@@ -174,6 +174,15 @@ def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_num
     assert curve["train_reward"].tolist() == pytest.approx([0.6, 0.7, 0.8, 0.9])  # mean of seeds 0 and 1
     assert curve["val_SR"].dropna().tolist() == pytest.approx([0.25, 0.5])
     assert len(files) == 3
+    # the CLI: default table folder per profile, and the parents get the family's table files
+    from akgvp.cli import main
+
+    assert main(["tables", str(tmp_path / "spec.yaml"), "--tracking-uri", uri, "--metrics-dir", str(tmp_path / "m2")]) == 0
+    assert (tmp_path / "reports" / "tiny" / "tables" / "tableI-main.md").is_file()
+    t = Tracking(uri)
+    for parent in all_runs(uri, parents=True):
+        arts = {Path(a.path).name for a in t.client.list_artifacts(parent.info.run_id, "tables")}
+        assert {"tableI-main.md", "tableI-main.csv", "tableI-main.tex", "main.json"} <= arts
 
 
 @pytest.mark.slow

@@ -64,14 +64,17 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_tables(args: argparse.Namespace) -> int:
     from . import tables
-    from .tracking import default_tracking_uri
+    from .conventions import log_tables_to_parents
+    from .tracking import Tracking, default_tracking_uri
 
     uri = default_tracking_uri(args.tracking_uri)
     for path in args.files or DEFAULT_SPECS:
         spec, jobs = load(path, args)
         out = args.out or Path("reports") / spec.profile / "tables"
-        for f in tables.write(spec, jobs, uri, out) + tables.write_dvc(spec, jobs, uri, args.metrics_dir, args.plots_dir):
+        files = tables.write(spec, jobs, uri, out) + tables.write_dvc(spec, jobs, uri, args.metrics_dir, args.plots_dir)
+        for f in files:
             print(f)
+        log_tables_to_parents(Tracking(uri), jobs, [f for f in files if f.suffix != ".csv" or f.parent == out])
     return 0
 
 

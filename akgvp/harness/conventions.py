@@ -207,3 +207,20 @@ def study_parent_id(tracking, study, family: str) -> str | None:
 def _study_key(study) -> str:
     """One parent per study name in the sweep's experiment (a study continued later keeps it)."""
     return hashlib.sha256(f"optuna\0{study.study_name}".encode()).hexdigest()[:16]
+
+
+def log_tables_to_parents(tracking, jobs: list[RunJob], files: list[Path]) -> int:
+    """Log a family's table files (md, csv, tex, png, DVC metrics) to each of its variants'
+    parent runs that exist (``tables/``); returns how many parents got them."""
+    from .tracking import TAG
+
+    n = 0
+    for (family, _), group in group_jobs(jobs).items():
+        found = tracking.client.search_runs([tracking.experiment_id(family)],
+                                            filter_string=f"tags.`{TAG}parent_key` = '{parent_key(group)}'", max_results=1)
+        if found:
+            for f in files:
+                if Path(f).is_file():
+                    tracking.client.log_artifact(found[0].info.run_id, str(f), "tables")
+            n += 1
+    return n
