@@ -22,6 +22,8 @@ from pathlib import Path
 from ..io import atomic_write_json
 from ..rl.config import RunConfig
 from ..spec import RunJob
+from .conventions import final_metrics, link_and_summarize
+from .recordings import evaluate_recorded
 from .tracking import RunTracker, Tracking
 
 
@@ -29,7 +31,8 @@ from .tracking import RunTracker, Tracking
 class Backend:
     """The train and evaluate functions a run calls (the real ones unless a test passes others).
 
-    ``train(cfg, run_dir, log=, resume=) -> TrainResult``; ``evaluate(checkpoint, cfg, out_dir) -> EvalResult``.
+    ``train(cfg, run_dir, log=, resume=) -> TrainResult``; ``evaluate(checkpoint, cfg, out_dir, record=)
+    -> EvalResult`` (``record``: episode indices whose traces to keep, :mod:`.recordings`).
     """
 
     train: Callable
@@ -60,9 +63,9 @@ def run_one(cfg: RunConfig, run_dir: str | Path, tracking: RunTracker, backend: 
 
     result = backend.train(cfg, run_dir, log=log, resume=True)
     _write_progress(run_dir, result.steps)
-    ev = backend.evaluate(result.best_checkpoint, cfg, run_dir / "eval")
+    ev = evaluate_recorded(backend.evaluate, result.best_checkpoint, cfg, run_dir / "eval")
     metrics = {k: float(v) for k, v in ev.metrics.items() if isinstance(v, int | float)}
-    tracking.log_metrics({**metrics, "train_steps": result.steps}, result.steps)
+    tracking.log_metrics({**final_metrics(cfg, metrics), "train_steps": result.steps}, result.steps)
     tracking.log_artifact(result.best_checkpoint, "checkpoint")
     if ev.csv is not None:
         tracking.log_artifact(ev.csv, "eval")
@@ -122,7 +125,17 @@ def execute(item: WorkItem) -> dict[str, float]:
     finally:
         lock.close()
     tracker.finish("FINISHED")
+    drop_resume_checkpoint(item.run_dir)
     return metrics
+
+
+def drop_resume_checkpoint(run_dir: Path) -> None:
+    """Delete ``checkpoints/last.pt`` (weights + optimiser state, ~4x ``best.pt``) of a run that
+    FINISHED: its digest is skipped from now on, so it is never resumed; ``best.pt`` (weights only,
+    also in MLflow) stays for ``akgvp viz``. Called only after the run is marked FINISHED."""
+    last = Path(run_dir) / "checkpoints" / "last.pt"
+    if last.is_file() and (Path(run_dir) / "checkpoints" / "best.pt").is_file():
+        last.unlink()
 
 
 def die_with_parent() -> None:
@@ -168,9 +181,12 @@ class _Board:
             TimeElapsedColumn,
         )
 
+        from ..progress import interactive
+
         self.outcomes, self.runs_root = outcomes, runs_root
+        self.plain = _PlainBoard(outcomes, runs_root) if show and not interactive() else None
         self.progress = Progress(TextColumn("[bold]runs"), BarColumn(), MofNCompleteColumn(),
-                                 TextColumn("{task.fields[status]}"), TimeElapsedColumn(), disable=not show)
+                                 TextColumn("{task.fields[status]}"), TimeElapsedColumn(), disable=not show or self.plain is not None)
         self.task = self.progress.add_task("runs", total=len(outcomes), status="")
         self._last: tuple[float, int] | None = None
 
@@ -193,6 +209,38 @@ class _Board:
         status = (f"done {count['finished']}  running {running}  failed {count['failed']}  "
                   f"skipped {count['skipped']}  {rate:,.0f} steps/s")
         self.progress.update(self.task, completed=count["finished"] + count["failed"] + count["skipped"], status=status)
+        if self.plain is not None:
+            self.plain.update(count, running, steps)
+
+
+class _PlainBoard:
+    """The board as plain log lines when stderr is not a terminal (:mod:`akgvp.progress`):
+    runs done / running / failed / skipped, env steps summed over the runs, steps/s and ETA."""
+
+    def __init__(self, outcomes: list[Outcome], runs_root: Path):
+        from ..progress import every_s
+
+        self.outcomes, self.every, self.t0, self.last = outcomes, every_s(), time.monotonic(), -float("inf")
+        self.total = sum(o.job.cfg.train.total_steps for o in outcomes if o.action != "skip")
+        self.first_steps: int | None = None
+
+    def update(self, count: dict[str, int], running: int, steps: int) -> None:
+        import sys
+
+        from ..progress import eta
+
+        now = time.monotonic()
+        self.first_steps = steps if self.first_steps is None else self.first_steps
+        ended = sum(count.values()) == len(self.outcomes)
+        if not ended and now - self.last < self.every:
+            return
+        self.last = now
+        rate = (steps - self.first_steps) / (now - self.t0) if now > self.t0 else 0.0
+        total = max(self.total, steps)  # a chunk may overshoot a run's budget
+        print(f"[runs] {sum(count.values())}/{len(self.outcomes)} ended: {count['finished']} finished, "
+              f"{running} running, {count['failed']} failed, {count['skipped']} skipped  "
+              f"{steps:,}/{total:,} steps  {rate:,.0f} steps/s  ETA {eta(total - steps, rate)}",
+              file=sys.stderr, flush=True)
 
 
 def _settle(o: Outcome, done, tracking: Tracking) -> None:
@@ -286,6 +334,7 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
             if o.status == "running":  # interrupted (Ctrl-C): the next runner resumes it
                 claims.release(o.job.digest)
         claims.close()
+    link_and_summarize(tracking, outcomes)
     return outcomes
 
 

@@ -23,6 +23,9 @@ from ..spec import RunJob, flatten
 
 TAG = "akgvp."
 Action = Literal["skip", "resume", "new"]
+#: The experiment tag the MLflow 3 UI reads to open an experiment on its training-runs view
+#: (without it, the GenAI "traces" page); values from the UI: ``custom_model_development``.
+EXPERIMENT_KIND, KIND_TRAINING = "mlflow.experimentKind", "custom_model_development"
 RANDOM_INIT_WARNING = "RANDOM-INIT ENCODER WEIGHTS: not the paper's pretrained encoder; numbers are not comparable to the paper"
 
 
@@ -40,15 +43,19 @@ def experiment_name(family: str) -> str:
 PIPELINE_OUTPUTS = ("dvc.lock", "reports")
 
 
+def project_root() -> str:
+    """The git work tree holding this package's code (raises ``CalledProcessError`` outside one)."""
+    here = Path(__file__).resolve().parent
+    return subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
+
+
 def git_commit(cwd: str | Path | None = None) -> str:
     """``HEAD`` of the project (``+dirty`` when tracked files other than the pipeline's own
     outputs, :data:`PIPELINE_OUTPUTS`, have changes), or ``"unknown"``. ``cwd`` None: the
     repository holding this package's code, wherever the command was started from."""
     status = ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(exclude){p}" for p in PIPELINE_OUTPUTS)]
     try:
-        if cwd is None:
-            here = Path(__file__).resolve().parent
-            cwd = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
+        cwd = project_root() if cwd is None else cwd
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
         dirty = subprocess.run(status, cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
@@ -100,7 +107,9 @@ def provenance_tags(job: RunJob) -> dict[str, str]:
     }
     tags.update(_identity_tags(job))
     tags = {TAG + k: v for k, v in tags.items()}
-    tags.update({f"{TAG}dvc.{tag_key(p)}": h for p, h in dvc_hashes().items()})
+    inputs = input_paths(cfg)
+    tags.update({f"{TAG}dvc.{tag_key(p)}": h for p, h in dvc_hashes().items() if _same_path(p, inputs)})
+    tags.update(source_tags(job))
     if cfg.encoder.weights == "random-init":
         tags[TAG + "warning"] = RANDOM_INIT_WARNING
     return tags
@@ -115,6 +124,46 @@ def _identity_tags(job: RunJob) -> dict[str, str]:
     data = data_identity(job.cfg)
     return {"config_digest": digest(job.cfg), **{f"data.{k}": v for k, v in data.items()},
             "graph.zones": data["graph.zones"], "graph.epsilon": data["graph.epsilon"], **environment_tags(job.cfg)}
+
+
+def input_paths(cfg: RunConfig) -> dict[str, Path]:
+    """The data a run reads, by role: the episode lists, the feature store and the graphs."""
+    from ..envs.episodes import SPLIT_FILES
+    from ..rl.context import run_paths
+
+    paths, tag = run_paths(cfg), weights_stamp(cfg)
+    return {"episodes": paths.episodes, "features": paths.features(tag), "graphs": paths.graphs(tag),
+            "eval_episodes": paths.episodes / SPLIT_FILES[cfg.eval.episodes]}
+
+
+def _same_path(p: str, inputs: dict[str, Path]) -> bool:
+    return any(Path(p).resolve() == q.resolve() for q in inputs.values())
+
+
+def source_tags(job: RunJob, cwd: str | Path | None = None) -> dict[str, str]:
+    """MLflow's standard tags (``mlflow.source.*``, ``mlflow.user``) and the DVC experiment
+    (``$DVC_EXP_NAME``, ``$DVC_EXP_BASELINE_REV``, set by ``dvc exp run``) the run ran under."""
+    import getpass
+
+    def git(*a: str) -> str:
+        try:
+            return subprocess.run(["git", *a], cwd=project_root() if cwd is None else cwd, capture_output=True, text=True, check=True).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return ""
+
+    tags = {"mlflow.source.type": "LOCAL", "mlflow.source.name": f"akgvp run ({job.family}, Table {job.table})",
+            "mlflow.user": os.environ.get("USER") or getpass.getuser()}
+    head = git("rev-parse", "HEAD")
+    if head:
+        tags["mlflow.source.git.commit"] = head
+        tags["mlflow.source.git.branch"] = git("rev-parse", "--abbrev-ref", "HEAD")
+        url = git("config", "--get", "remote.origin.url")
+        if url:
+            tags["mlflow.source.git.repoURL"] = url
+    for env, key in (("DVC_EXP_NAME", "dvc.exp_name"), ("DVC_EXP_BASELINE_REV", "dvc.exp_baseline_rev")):
+        if os.environ.get(env):
+            tags[TAG + key] = os.environ[env]
+    return {k: v for k, v in tags.items() if v}
 
 
 def run_params(job: RunJob) -> dict[str, str]:
@@ -158,6 +207,9 @@ class RunTracker:
         c.update_run(self.run_id, status="RUNNING")
         c.log_batch(self.run_id, params=[Param(k, v) for k, v in run_params(job).items()],
                     tags=[RunTag(k, v) for k, v in provenance_tags(job).items()])
+        from .conventions import log_run_inputs
+
+        log_run_inputs(c, self.run_id, job.cfg)
 
     def finish(self, status: str = "FINISHED") -> None:
         self.client.set_terminated(self.run_id, status)
@@ -178,9 +230,12 @@ class Tracking:
         name = experiment_name(family)
         exp = self.client.get_experiment_by_name(name)
         if exp is not None:
+            if exp.tags.get(EXPERIMENT_KIND) != KIND_TRAINING:  # made by an older akgvp
+                self.client.set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND, KIND_TRAINING)
             return exp.experiment_id
         try:
-            return self.client.create_experiment(name, artifact_location=self._artifact_location(name))
+            return self.client.create_experiment(name, artifact_location=self._artifact_location(name),
+                                                 tags={EXPERIMENT_KIND: KIND_TRAINING})
         except Exception:  # created meanwhile by another process
             return self.client.get_experiment_by_name(name).experiment_id
 

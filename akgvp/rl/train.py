@@ -2,7 +2,8 @@
 
 Layout of a run folder: ``config.json`` (the RunConfig), ``checkpoints/last.pt`` (every chunk),
 ``checkpoints/best.pt`` (best validation SR, ties broken by SPL; never chosen on test; a
-zero-shot run validates on ``val-seen``, seen targets only),
+zero-shot run validates on ``val-seen``, seen targets only; weights and counters only — the
+optimiser state lives in ``last.pt``, the local resume checkpoint),
 ``curves.json`` (one point per chunk: train reward/SR, and val SR/SPL where validated).
 
 Work proceeds in chunks of ``train.checkpoint_every`` env steps (see :mod:`akgvp.rl.a3c`). After
@@ -21,10 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from ..errors import InputError
 from ..io import atomic_write_json
+from ..progress import step_bar
 from ..seeding import seed_everything
 from .a3c import Learner, SharedAdam, torch_threads, worker_main
 from .checkpoint import load_checkpoint, load_model_state, save_checkpoint, set_rng_states
@@ -161,7 +162,7 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
         pool = _Pool(cfg, shared, optimizer)
     else:
         learner = Learner(cfg, ctx.world, ctx.builder, shared, shared, optimizer, 0)
-    bar = tqdm(total=tc.total_steps, initial=prog.steps, unit="step", desc=f"train {cfg.navigator.name}", dynamic_ncols=True, leave=False)
+    bar = step_bar(tc.total_steps, prog.steps, f"train {cfg.navigator.name} seed {cfg.seed}")
     try:
         while prog.steps < tc.total_steps:
             start = prog.steps
@@ -178,7 +179,7 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
                 if (m["SR"], m["SPL"]) > (prog.best_sr, prog.best_spl):
                     prog.best_sr, prog.best_spl = m["SR"], m["SPL"]
                     prog.curves.append(point)
-                    _save(run_dir, BEST, shared, optimizer, prog)
+                    _save(run_dir, BEST, shared, None, prog)  # weights only: resume reads last.pt
                     prog.curves.pop()
             prog.curves.append(point)
             _save(run_dir, LAST, shared, optimizer, prog)

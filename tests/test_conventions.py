@@ -1,0 +1,265 @@
+"""MLflow / DVC conventions a user of those tools expects (issue 17), with the fake backend."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_harness import FAKE, SPEC, SWEEP, all_runs, sweep_evaluate, sweep_train, tiny_data  # noqa: F401, F811
+
+from akgvp.harness.runner import Backend, run_jobs
+from akgvp.harness.tracking import EXPERIMENT_KIND, KIND_TRAINING, Tracking
+from akgvp.spec import check
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+@pytest.fixture(scope="module")
+def empty_db(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("mlflow") / "empty.db"
+    Tracking(f"sqlite:///{path}").client.search_experiments()
+    return path
+
+
+@pytest.fixture
+def setup(tmp_path: Path, empty_db: Path, monkeypatch):
+    """A spec, a fresh database and the run's input data (episode lists, a store, graphs) in cwd."""
+    monkeypatch.chdir(tmp_path)
+    base = tmp_path / "data" / "synthetic" / "tiny"
+    (base / "episodes").mkdir(parents=True)
+    for split in ("val", "test"):
+        (base / "episodes" / f"{split}.json").write_text(json.dumps([{"split": split}]))
+    for kind in ("features", "graphs"):
+        (base / kind / "clip-rn50-tiny@random-init").mkdir(parents=True)
+        (base / kind / "clip-rn50-tiny@random-init" / "manifest.json").write_text(json.dumps({"kind": kind}))
+    (tmp_path / "spec.yaml").write_text(SPEC)
+    shutil.copy(empty_db, tmp_path / "mlflow.db")
+    _, jobs = check(tmp_path / "spec.yaml")
+    return jobs, f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path / "runs"
+
+
+def test_experiment_is_tagged_to_open_on_training_runs(setup):
+    jobs, uri, runs_root = setup
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    exp = Tracking(uri).client.get_experiment_by_name("akgvp-main")
+    assert exp.tags[EXPERIMENT_KIND] == KIND_TRAINING == "custom_model_development"
+
+
+def test_an_experiment_made_without_the_kind_gets_it(setup):
+    _, uri, _ = setup
+    t = Tracking(uri)
+    t.client.create_experiment("akgvp-main")
+    t.experiment_id("main")
+    assert t.client.get_experiment_by_name("akgvp-main").tags[EXPERIMENT_KIND] == KIND_TRAINING
+
+
+def test_standard_source_tags_and_the_dvc_experiment(setup, monkeypatch):
+    jobs, uri, runs_root = setup
+    monkeypatch.setenv("DVC_EXP_NAME", "tiny-exp")
+    monkeypatch.setenv("DVC_EXP_BASELINE_REV", "a" * 40)
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])  # a git checkout
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    tags = all_runs(uri)[0].data.tags
+    assert len(tags["mlflow.source.git.commit"]) == 40 and "+" not in tags["mlflow.source.git.commit"]
+    assert tags["mlflow.source.type"] == "LOCAL" and tags["mlflow.source.name"].startswith("akgvp run")
+    assert tags["mlflow.user"]
+    assert tags["akgvp.dvc.exp_name"] == "tiny-exp" and tags["akgvp.dvc.exp_baseline_rev"] == "a" * 40
+
+
+def test_inputs_are_logged_as_datasets_with_digests(setup):
+    jobs, uri, runs_root = setup
+    run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    run = all_runs(uri)[0]
+    got = {d.tags[0].value: d.dataset for d in run.inputs.dataset_inputs}
+    assert set(got) == {"train_val", "test", "features", "graphs"}
+    assert got["features"].name == "synthetic/tiny/features/clip-rn50-tiny@random-init"
+    assert got["test"].name == "synthetic/tiny/episodes/test.json"
+    assert len({d.digest for d in got.values()}) == 4 and all(d.digest for d in got.values())
+    # a rerun of a resumed run logs them again: still one of each
+    Tracking(uri).tracker(run.info.run_id).start(jobs[0])
+    again = Tracking(uri).client.get_run(run.info.run_id)
+    assert len(again.inputs.dataset_inputs) == 4
+
+
+def test_parent_per_variant_holds_mean_and_std_of_its_nested_seeds(setup):
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    parents = {r.info.run_name: r for r in all_runs(uri, parents=True)}
+    assert set(parents) == {"Table I | Alpha", "Table I | Beta"}
+    beta = parents["Table I | Beta"]
+    assert beta.info.status == "FINISHED"
+    children = [r for r in all_runs(uri) if r.data.tags["akgvp.variant"] == "Beta"]
+    assert {r.data.tags["mlflow.parentRunId"] for r in children} == {beta.info.run_id}
+    assert beta.data.metrics["test_SR_mean"] == pytest.approx(0.55)  # seeds 0 and 1: 0.5, 0.6
+    assert beta.data.metrics["test_SR_std"] == pytest.approx(0.0707107, rel=1e-5)
+    assert beta.data.metrics["n_seeds"] == 2
+    # a rerun that skips every run finds the same parents and keeps their numbers
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    again = {r.info.run_name: r for r in all_runs(uri, parents=True)}
+    assert len(all_runs(uri, parents=True)) == 2
+    assert again["Table I | Beta"].info.run_id == beta.info.run_id
+    assert again["Table I | Beta"].data.metrics["test_SR_mean"] == pytest.approx(0.55)
+
+
+def test_sweep_is_a_parent_run_with_its_trials_nested(setup, tmp_path: Path):
+    from akgvp.harness.sweep import sweep
+    from akgvp.spec import load_spec
+
+    _, uri, runs_root = setup
+    (tmp_path / "sweep.yaml").write_text(SPEC + SWEEP)
+    spec = load_spec(tmp_path / "sweep.yaml")
+    study = sweep(spec, tmp_path / "sweep.yaml", 3, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
+                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    parents = all_runs(uri, "main-sweep", parents=True)
+    assert len(parents) == 1 and parents[0].data.tags["akgvp.optuna_study"] == study.study_name
+    trials = all_runs(uri, "main-sweep")
+    assert len(trials) == 3 and {r.data.tags["mlflow.parentRunId"] for r in trials} == {parents[0].info.run_id}
+    assert parents[0].data.metrics["val_SR_best"] == pytest.approx(study.best_value)
+    for r in trials:
+        assert "SR" not in r.data.metrics and "test_SR" not in r.data.metrics  # validation only
+
+
+def test_progress_outside_a_terminal_is_plain_lines(setup, capsys, monkeypatch):
+    import re
+
+    from akgvp.progress import PlainProgress, step_bar
+
+    monkeypatch.setenv("AKGVP_PROGRESS_EVERY", "0")
+    bar = step_bar(100, 0, "train x")
+    assert isinstance(bar, PlainProgress)  # capsys' stderr is no TTY
+    for _ in range(4):
+        bar.update(25)
+        bar.set_postfix(reward="0.10")
+    bar.close()
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=True)
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\x1b[" not in err  # no carriage returns, no terminal escapes
+    lines = err.strip().splitlines()
+    assert re.fullmatch(r"\[train x\] 100/100 steps \(100%\)  [\d,.]+ steps/s  ETA \S+  reward=0.10", lines[3])
+    board = [ln for ln in lines if ln.startswith("[runs]")]
+    assert board and re.fullmatch(r"\[runs\] 4/4 ended: 4 finished, 0 running, 0 failed, 0 skipped  "
+                                  r"[\d,]+/160 steps  [\d,]+ steps/s  ETA \S+", board[-1])
+    assert max(len(ln) for ln in lines) < 200
+
+
+def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_numbers(setup, tmp_path: Path):
+    import pandas as pd
+
+    from akgvp.harness import tables
+    from akgvp.harness.runner import write_summary
+    from akgvp.spec import load_spec
+
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    again = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert [o.action for o in again] == ["skip"] * 4
+    write_summary(tmp_path / "summary.json", again)
+    summary = json.loads((tmp_path / "summary.json").read_text())["runs"]
+    assert [r["metrics"]["SR"] for r in summary] == pytest.approx([0.1, 0.2, 0.5, 0.6])
+
+    spec = load_spec(tmp_path / "spec.yaml")
+    files = tables.write_dvc(spec, jobs, uri, tmp_path / "metrics", tmp_path / "plots")
+    m = json.loads((tmp_path / "metrics" / "main.json").read_text())
+    assert set(m) == {"Alpha", "Beta"}
+    assert m["Beta"]["SR"] == pytest.approx(0.55) and m["Beta"]["SR_std"] == pytest.approx(0.0707107, rel=1e-5)
+    assert m["Alpha"]["SPL"] == pytest.approx(0.075) and m["Alpha"]["DTS"] == pytest.approx(0.85) and m["Alpha"]["n"] == 2
+    curve = pd.read_csv(tmp_path / "plots" / "main" / "beta.csv")
+    assert list(curve["step"]) == [10, 20, 30, 40] and "train_reward" in curve
+    assert curve["train_reward"].tolist() == pytest.approx([0.6, 0.7, 0.8, 0.9])  # mean of seeds 0 and 1
+    assert curve["val_SR"].dropna().tolist() == pytest.approx([0.25, 0.5])
+    assert len(files) == 3
+    # the CLI: default table folder per profile, and the parents get the family's table files
+    from akgvp.cli import main
+
+    assert main(["tables", str(tmp_path / "spec.yaml"), "--tracking-uri", uri, "--metrics-dir", str(tmp_path / "m2")]) == 0
+    assert (tmp_path / "reports" / "tiny" / "tables" / "tableI-main.md").is_file()
+    t = Tracking(uri)
+    for parent in all_runs(uri, parents=True):
+        arts = {Path(a.path).name for a in t.client.list_artifacts(parent.info.run_id, "tables")}
+        assert {"tableI-main.md", "tableI-main.csv", "tableI-main.tex", "main.json"} <= arts
+
+
+@pytest.mark.slow
+def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_only(tiny_data, tmp_path: Path, empty_db: Path):  # noqa: F811
+    """Random, Baseline and AKGVP (CI) of Table I, seed 0, real train/evaluate at the tiny budget:
+    their evaluations on the same episodes must not be identical (the tiny profile once left every
+    policy uniform, so all rows had byte-identical episodes.csv)."""
+    import pandas as pd
+    import torch
+
+    from akgvp.rl.checkpoint import load_checkpoint
+    from akgvp.spec import expand, with_overrides
+
+    torch.set_num_threads(1)
+    rel = Path(__file__).resolve().parents[1] / "experiments" / "main.yaml"
+    spec, _ = check(rel)
+    spec = with_overrides(spec, profile="tiny", seeds=[0], variants=["Random", "Baseline", "AKGVP (CI)"], data_root=tiny_data)
+    jobs = expand(spec, rel)
+    shutil.copy(empty_db, tmp_path / "mlflow.db")
+    out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}",
+                   executor="inline", show_progress=False)
+    assert [o.status for o in out] == ["finished"] * 3, [o.error for o in out]
+    evals = {o.job.variant: pd.read_csv(o.job.run_dir(tmp_path / "runs") / "eval" / "episodes.csv") for o in out}
+    names = list(evals)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            assert list(evals[a]["episode"]) == list(evals[b]["episode"])  # the same fixed episodes
+            assert list(evals[a]["actions"]) != list(evals[b]["actions"]), f"{a} and {b} took identical actions"
+    t = Tracking(f"sqlite:///{tmp_path / 'mlflow.db'}")
+    for o in out:
+        best = load_checkpoint(o.job.run_dir(tmp_path / "runs") / "checkpoints" / "best.pt")
+        assert best["optimizer"] is None and best["model"]  # weights only; last.pt keeps the optimiser
+        assert not (o.job.run_dir(tmp_path / "runs") / "checkpoints" / "last.pt").exists()  # dropped once FINISHED
+        # every evaluated run logs the recording of the fixed episodes 0, 3, 7 of its list
+        arts = [a.path for a in t.client.list_artifacts(o.run_id, "rerun")]
+        assert arts == ["rerun/test-ep0-3-7.rrd"], arts
+        rrd = o.job.run_dir(tmp_path / "runs") / "eval" / "rerun" / "test-ep0-3-7.rrd"
+        printed = subprocess.run([shutil.which("rerun") or str(Path(sys.executable).with_name("rerun")), "rrd", "print", str(rrd)],
+                                 capture_output=True, text=True, check=True).stdout
+        assert all(f"ep{e:04d}/" in printed for e in (0, 3, 7)), printed[:500]
+
+
+def test_map_labels_do_not_overlap_and_the_target_keeps_its_label():
+    import numpy as np
+
+    from akgvp.viz.record import LABEL_CHAR_W, LABEL_H, place_labels
+
+    rng = np.random.default_rng(0)
+    anchors = rng.uniform(0, 120, size=(30, 2)).astype(np.float32)  # crowded: 30 labels in 120 px
+    texts = [f"Object{i % 7}" for i in range(30)]
+    priority = [i == 29 for i in range(30)]
+    at = place_labels(anchors, texts, priority=priority)
+    assert not np.isnan(at[29]).any() and np.allclose(at[29], anchors[29])  # the target: at its box
+    kept = [i for i in range(30) if not np.isnan(at[i, 0])]
+    assert len(kept) >= 10
+    for a in kept:
+        for b in kept:
+            if a < b:
+                wa, wb = LABEL_CHAR_W * len(texts[a]), LABEL_CHAR_W * len(texts[b])
+                apart_u = abs(at[a, 0] - at[b, 0]) >= (wa + wb) / 2 - 1e-3
+                apart_v = abs(at[a, 1] - at[b, 1]) >= LABEL_H - 1e-3
+                assert apart_u or apart_v, (a, b)
+
+
+def test_subgoal_marker_is_shown_when_its_zone_has_no_cell_in_the_scene():
+    import numpy as np
+
+    from akgvp.viz.record import zone_mark
+    from akgvp.viz.zones import ZoneLayout
+
+    centers = np.array([[10.0, 20.0], [np.nan, np.nan]], dtype=np.float32)
+
+    class Ctx:
+        zones = ZoneLayout(np.zeros(3, dtype=np.int64), centers, np.ones((2, 2)))
+
+    here, note = zone_mark(Ctx, 0, "subgoal")
+    assert np.allclose(here, [10.0, 20.0]) and note == ""
+    there, note = zone_mark(Ctx, 1, "subgoal")
+    assert np.isfinite(there).all() and "no cell" in note
+    assert not np.allclose(zone_mark(Ctx, 1, "current")[0], there)  # Z_C and Z_S do not cover each other
