@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from ..deferred import DeferredLinear
+
 
 def normalized_adjacency(edges: Tensor) -> Tensor:
     """``D^-1/2 A D^-1/2`` of ``edges (..., M, M)`` with ``A`` = the eq.-3 edges as they are.
@@ -25,7 +27,7 @@ class GCN(nn.Module):
         super().__init__()
         if n_layers < 1:
             raise ValueError(f"GCN needs at least one layer, got {n_layers}")
-        self.layers = nn.ModuleList(nn.Linear(dim, dim, bias=False) for _ in range(n_layers))
+        self.layers = nn.ModuleList(DeferredLinear(dim, dim, bias=False) for _ in range(n_layers))
 
     def forward(self, x: Tensor, adj_hat: Tensor) -> Tensor:
         """``x (B, M, D)``, ``adj_hat (B, M, M)`` normalised -> ``(B, M, D)``."""

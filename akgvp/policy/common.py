@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..constants import DONE
+from ..deferred import DeferredLinear
 
 #: Hidden size of the LSTM (released code ``--hidden-state-sz 512``).
 HIDDEN: int = 512
@@ -133,13 +134,15 @@ class LSTMStack(nn.Module):
     The same function as ``nn.LSTM(I, H, L)`` (gate order i, f, g, o; default uniform
     ``+-1/sqrt(H)`` init; biases zeroed as the released code does), written as one fused
     ``Linear([x, h] -> 4H)`` per layer: on CPU the backward of ``nn.LSTM`` called step by step
-    is ~8x slower than this (measured on this project's 2-core machine).
+    is ~8x slower than this (measured on this project's 2-core machine). The cells are
+    :class:`~akgvp.deferred.DeferredLinear`, so a trainer can batch their weight
+    gradients over a rollout.
     """
 
     def __init__(self, in_dim: int, hidden: int, layers: int):
         super().__init__()
         self.hidden, self.layers = hidden, layers
-        self.cells = nn.ModuleList(nn.Linear((in_dim if i == 0 else hidden) + hidden, 4 * hidden) for i in range(layers))
+        self.cells = nn.ModuleList(DeferredLinear((in_dim if i == 0 else hidden) + hidden, 4 * hidden) for i in range(layers))
         k = 1.0 / math.sqrt(hidden)
         for cell in self.cells:
             cell.weight.data.uniform_(-k, k)

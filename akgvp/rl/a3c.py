@@ -25,16 +25,21 @@ import torch
 import torch.nn.functional as F
 
 from ..envs.vec import VecObjectNav
+from ..deferred import deferred_weight_grads
 from ..seeding import rng, seed_everything
 from .config import RunConfig
 from .returns import a3c_loss
 
 
 class SharedAdam(torch.optim.Adam):
-    """Adam with eagerly created, shared-memory state (released ``SharedAdam``: amsgrad, eps 1e-3)."""
+    """Adam with eagerly created, shared-memory state (released ``SharedAdam``: amsgrad, eps 1e-3).
+
+    The same update as the released per-parameter loop, run by torch's fused Adam kernel (one
+    pass over each tensor instead of ~10 elementwise ops; 4x faster on the CPU, see
+    docs/training.md)."""
 
     def __init__(self, params, lr: float = 1e-4, betas=(0.9, 0.999), eps: float = 1e-3, amsgrad: bool = True):
-        super().__init__(params, lr=lr, betas=betas, eps=eps, amsgrad=amsgrad, foreach=False)
+        super().__init__(params, lr=lr, betas=betas, eps=eps, amsgrad=amsgrad, fused=True)
         for group in self.param_groups:
             for p in group["params"]:
                 st = self.state[p]
@@ -132,9 +137,10 @@ class Learner:
         """One rollout + one shared-Adam step. Returns the env steps taken."""
         if self.local is not self.shared:
             self.local.load_state_dict(self.shared.state_dict())
-        loss = self.rollout()
         self.local.zero_grad(set_to_none=True)
-        loss["total"].backward()
+        with deferred_weight_grads(self.local):  # one weight-gradient matmul per layer per update
+            loss = self.rollout()
+            loss["total"].backward()
         torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.tc.grad_clip)
         if self.local is not self.shared:
             for lp, sp in zip(self.local.parameters(), self.shared.parameters(), strict=True):

@@ -1,0 +1,42 @@
+"""Rollout-batched weight gradients (akgvp.deferred) give the gradients autograd gives."""
+
+from __future__ import annotations
+
+import torch
+from test_rl_toys import toy_setup
+
+from akgvp.deferred import DeferredLinear, deferred_weight_grads
+from akgvp.envs.vec import VecObjectNav
+from akgvp.policy import create_navigator
+
+torch.set_num_threads(1)
+
+
+def _grads(nav, deferred: bool) -> dict[str, torch.Tensor]:
+    world, builder, _ = toy_setup(channels=16, dim=24)
+    env = VecObjectNav(world, 5, seed=3)
+    eo, state, loss = env.reset(), None, 0.0
+    torch.manual_seed(0)
+    nav.zero_grad(set_to_none=True)
+    ctx = deferred_weight_grads(nav) if deferred else torch.enable_grad()
+    with ctx:
+        for t in range(6):
+            out = nav(builder(eo), state)
+            state = out.state
+            loss = loss + out.logits.pow(2).sum() * (t + 1) + out.value.sum()
+            eo, *_ = env.step(out.logits.argmax(1).numpy())
+        loss.backward()
+    return {k: p.grad.clone() for k, p in nav.named_parameters() if p.grad is not None}
+
+
+def test_deferred_weight_grads_equal_autograd():
+    _, builder, graphs = toy_setup(channels=16, dim=24)
+    torch.manual_seed(1)
+    nav = create_navigator("akgvp-base", builder.dims, {"hidden": 32, "dropout": 0.0}, graphs=graphs)
+    assert sum(isinstance(m, DeferredLinear) for m in nav.modules()) == 3  # 2 LSTM cells + GCN
+    plain, deferred = _grads(nav, False), _grads(nav, True)
+    assert plain.keys() == deferred.keys()
+    for k in plain:
+        torch.testing.assert_close(deferred[k], plain[k], rtol=1e-5, atol=1e-6, msg=k)
+    assert deferred["core.lstm.cells.0.weight"].abs().sum() > 0
+    assert all(m.tape is None for m in nav.modules() if isinstance(m, DeferredLinear))
