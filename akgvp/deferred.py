@@ -49,7 +49,7 @@ class DeferredLinear(nn.Linear):
     tape: list | None = None
 
     def forward(self, x: Tensor) -> Tensor:
-        if self.tape is None or not torch.is_grad_enabled() or torch.is_autocast_enabled("cpu"):
+        if self.tape is None or not torch.is_grad_enabled() or torch.is_autocast_enabled(x.device.type):
             return super().forward(x)
         return _TapedLinear.apply(x, self.weight, self.bias, self.tape)
 

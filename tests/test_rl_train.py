@@ -178,3 +178,44 @@ def test_unfrozen_encoder_trains_in_the_loop_and_evaluates(data_root, tmp_path):
     a = evaluate(res.best_checkpoint, cfg, tmp_path / "e1").metrics
     b = evaluate(res.best_checkpoint, cfg, tmp_path / "e2").metrics
     assert a == b
+
+
+def test_same_seed_twice_gives_the_same_run_on_the_cpu_device_path(data_root, tmp_path, monkeypatch):
+    """``train.device: cpu`` goes through the same device moves a GPU run makes (counted), and
+    the same seed twice gives identical weights, curves and evaluation metrics."""
+    import akgvp.rl.a3c as a3c
+    import akgvp.rl.evaluate as ev
+
+    moved = {"train": 0, "eval": 0}
+
+    def spy(key, real):
+        def to_device(obs, device):
+            moved[key] += 1
+            assert device == torch.device("cpu")
+            return real(obs, device)
+        return to_device
+
+    monkeypatch.setattr(a3c, "to_device", spy("train", a3c.to_device))
+    monkeypatch.setattr(ev, "to_device", spy("eval", ev.to_device))
+    cfg = _cfg(data_root, total_steps=64, device="cpu")
+    runs = [train(cfg, tmp_path / f"r{i}") for i in range(2)]
+    assert moved["train"] == 2 * 64 // (4 * 8) * (8 + 1)  # 2 runs: every rollout step + the bootstrap
+    a, b = (load_checkpoint(r.last_checkpoint) for r in runs)
+    timeless = [[{k: v for k, v in p.items() if k != "steps_per_s"} for p in r.curves] for r in runs]
+    assert _same_state(a["model"], b["model"]) and timeless[0] == timeless[1]
+    m1, m2 = (evaluate(r.best_checkpoint, cfg, tmp_path / f"e{i}").metrics for i, r in enumerate(runs))
+    assert m1 == m2 and moved["eval"] > 0
+    # the device is not part of a run's identity: the run resumes under device auto
+    assert train(cfg.model_copy(update={"train": cfg.train.model_copy(update={"device": "auto"})}), tmp_path / "r0").steps == runs[0].steps
+
+
+def test_device_option_is_checked(monkeypatch):
+    from akgvp.errors import InputError
+    from akgvp.rl.device import resolve_device
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_device("auto") == torch.device("cpu") == resolve_device("cpu")
+    with pytest.raises(InputError, match="train.device"):
+        resolve_device("cuda:1")
+    with pytest.raises(Exception, match="train.device"):
+        RunConfig.model_validate({"train": {"device": "gpu"}})

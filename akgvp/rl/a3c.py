@@ -24,10 +24,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..envs.vec import VecObjectNav
 from ..deferred import deferred_weight_grads
+from ..envs.vec import VecObjectNav
 from ..seeding import rng, seed_everything
 from .config import RunConfig
+from .device import autocast, model_device, resolve_device, to_device
 from .returns import a3c_loss
 
 
@@ -74,10 +75,6 @@ def torch_threads(n: int):
         torch.set_num_threads(old)
 
 
-def _autocast(bf16: bool):
-    return torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
-
-
 class Learner:
     """One A3C worker: a vectorized env, a local model copy, the shared model and optimiser."""
 
@@ -86,6 +83,7 @@ class Learner:
         self.cfg, self.tc = cfg, cfg.train
         self.world, self.builder = world, builder
         self.local, self.shared, self.optimizer, self.worker = local, shared, optimizer, worker
+        self.device = model_device(local)  # the env and the builder stay on the CPU
 
     def start_chunk(self, chunk: int) -> None:
         """Re-seed everything from ``(seed, worker, chunk)`` and start fresh episodes."""
@@ -118,19 +116,19 @@ class Learner:
         """``rollout`` steps of all B episodes; returns the A3C loss terms (with gradients)."""
         lps, ents, vals, rews, dones = [], [], [], [], []
         for _ in range(self.tc.rollout):
-            with _autocast(self.tc.bf16):
-                out = self.local(self.builder(self.env_obs), self.nav_state)
+            with autocast(self.device, self.tc.bf16):
+                out = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state)
             a, lp, ent = self._act(out.logits)
-            self.env_obs, r, done, info = self.env.step(a.numpy())
+            self.env_obs, r, done, info = self.env.step(a.cpu().numpy())
             lps.append(lp), ents.append(ent), vals.append(out.value.float())
             rews.append(torch.from_numpy(r)), dones.append(torch.from_numpy(done))
             self.nav_state = out.state
             self._record(r, done, info)
-        with torch.no_grad(), _autocast(self.tc.bf16):
-            bootstrap = self.local(self.builder(self.env_obs), self.nav_state).value.float()
+        with torch.no_grad(), autocast(self.device, self.tc.bf16):
+            bootstrap = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state).value.float()
         self.nav_state = {k: v.detach() for k, v in self.nav_state.items()}
-        tc = self.tc
-        return a3c_loss(torch.stack(lps), torch.stack(ents), torch.stack(vals), torch.stack(rews), torch.stack(dones),
+        tc, dev = self.tc, self.device
+        return a3c_loss(torch.stack(lps), torch.stack(ents), torch.stack(vals), torch.stack(rews).to(dev), torch.stack(dones).to(dev),
                         bootstrap, gamma=tc.gamma, tau=tc.gae_tau, value_coef=tc.value_coef, entropy_coef=tc.entropy_coef)
 
     def update(self) -> int:
@@ -144,7 +142,7 @@ class Learner:
         torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.tc.grad_clip)
         if self.local is not self.shared:
             for lp, sp in zip(self.local.parameters(), self.shared.parameters(), strict=True):
-                sp.grad = None if lp.grad is None else lp.grad.clone()
+                sp.grad = None if lp.grad is None else lp.grad.to(sp.device, copy=True)
         self.optimizer.step()
         self.optimizer.zero_grad(set_to_none=True)
         self.stats["updates"] += 1
@@ -177,7 +175,7 @@ def worker_main(worker: int, cfg_json: str, shared, optimizer, counter, commands
     cfg = RunConfig.model_validate_json(cfg_json)
     torch.set_num_threads(cfg.train.threads)
     ctx = open_training(cfg)
-    local = ctx.make_navigator()
+    local = ctx.make_navigator().to(resolve_device(cfg.train.device))
     local.load_state_dict(shared.state_dict())
     local.train()
     learner = Learner(cfg, ctx.world, ctx.builder, local, shared, optimizer, worker)

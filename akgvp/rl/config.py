@@ -67,6 +67,7 @@ class TrainConfig(_Model):
     val_every: int = Field(50_000, ge=1, description="Validate on the val episodes every this many steps.")
     checkpoint_every: int = Field(25_000, ge=1, description="Write an atomic checkpoint every this many steps.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward/backward on CPU.")
+    device: str = Field("auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$", description="Where the navigator, its rollouts, the loss and the optimiser run (train, validation, evaluation): auto (cuda if torch sees a GPU, else cpu) | cpu | cuda[:N]. The environment always runs on the CPU. Not part of a run's identity: a run resumes on another device.")
     threads: int = Field(1, ge=1, description="torch intra-op threads per worker (and for validation/evaluation); 1 avoids OpenMP spin contention when workers share cores.")
     zero_shot: bool = Field(False, description="Remove the 6 held-out categories from training targets (Table II).")
     rewards: RewardConfig = Field(default_factory=RewardConfig, description="Reward settings.")

@@ -28,9 +28,10 @@ from ..envs.trace import EpisodeTrace
 from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
 from ..seeding import rng
-from .a3c import _autocast, torch_threads
+from .a3c import torch_threads
 from .checkpoint import load_checkpoint
 from .config import EvalConfig, RunConfig
+from .device import autocast, model_device, resolve_device, to_device
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
 
@@ -60,7 +61,7 @@ def _limits(ec: EvalConfig) -> dict[str, int]:
 
 def _choose(logits: torch.Tensor, slots: list[_Slot | None], t: np.ndarray, greedy: bool) -> np.ndarray:
     """Greedy argmax, or Gumbel-max sampling with each slot's own per-episode noise."""
-    lg = logits.float().numpy()
+    lg = logits.float().cpu().numpy()
     if greedy:
         return lg.argmax(1)
     g = np.stack([s.noise[min(int(ti), len(s.noise) - 1)] if s is not None else np.zeros(lg.shape[1]) for s, ti in zip(slots, t, strict=True)])
@@ -101,7 +102,7 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
             out, state = _forward(model, builder, obs, state, act, bf16)
             actions = np.zeros(env.n, dtype=np.int64)
             actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], ec.greedy)
-            probs = torch.softmax(out.logits.float(), 1).numpy()
+            probs = torch.softmax(out.logits.float(), 1).cpu().numpy()
             post = step_states(world, obs.state, actions, obs.target)[0] - world.offsets[obs.scene]
             nxt, reward, done, info = env.step(actions)
             for j, i in enumerate(act):
@@ -123,10 +124,11 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
 def _forward(model, builder, obs, state, act: np.ndarray, bf16: bool):
     """The navigator on the rows ``act`` only; returns its output and the full-batch state."""
     sub = obs if len(act) == len(obs.active) else dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
-    rows = torch.from_numpy(act)
+    dev = model_device(model)
+    rows = torch.from_numpy(act).to(dev)
     sub_state = None if state is None else {k: v[rows] for k, v in state.items()}
-    with _autocast(bf16):
-        out = model(builder(sub), sub_state)
+    with autocast(dev, bf16):
+        out = model(to_device(builder(sub), dev), sub_state)
     if state is None:
         return out, dict(out.state)
     for k, v in out.state.items():
@@ -190,6 +192,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     ckpt = load_checkpoint(checkpoint)
     model = open_training(cfg).make_navigator()
     model.load_state_dict(ckpt["model"])
+    model.to(resolve_device(cfg.train.device))
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     with torch_threads(cfg.train.threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,

@@ -29,6 +29,7 @@ from .a3c import Learner, SharedAdam, torch_threads, worker_main
 from .checkpoint import load_checkpoint, save_checkpoint, set_rng_states
 from .config import RunConfig
 from .context import open_episodes, open_training
+from .device import resolve_device
 from .evaluate import metrics_of, run_episodes
 
 LAST = Path("checkpoints") / "last.pt"
@@ -102,6 +103,7 @@ def _check_resume_config(run_dir: Path, cfg: RunConfig) -> None:
     if not path.is_file():
         return
     old = RunConfig.model_validate_json(path.read_text())
+    old = old.model_copy(update={"train": old.train.model_copy(update={"device": cfg.train.device})})
     if old != cfg:
         diff = sorted(k for k in cfg.model_dump() if cfg.model_dump()[k] != old.model_dump()[k])
         raise InputError(path, ",".join(diff), "the configuration of the run being resumed (use a new --run-dir)", "a different config")
@@ -148,6 +150,8 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
     seed_everything(cfg.seed)
     ctx = open_training(cfg)
     shared = ctx.make_navigator()
+    if cfg.train.workers == 1:  # in-process: model and optimiser on the device; else the workers' copies are
+        shared.to(resolve_device(cfg.train.device))
     shared.train()
     optimizer = SharedAdam(shared.parameters(), lr=cfg.train.lr)
     prog = _restore(run_dir / LAST, shared, optimizer) if resume and (run_dir / LAST).is_file() else _Progress()
