@@ -1,18 +1,27 @@
-"""Training and evaluation speed of AKGVP-Base on this CPU, next to a matmul roof probe.
+"""Training and evaluation speed of AKGVP-Base at the demo's and the paper's shapes, next to a
+matmul roof probe and the acceptance targets (issue 16), all from one run.
 
-    .venv/bin/python benchmarks/train_speed.py [--steps 1920] [--envs 16] [--threads 1 2]
+    .venv/bin/python benchmarks/train_speed.py                      # both shapes, all layouts
+    .venv/bin/python benchmarks/train_speed.py --shapes paper --layouts 1x1 --device cuda
+    .venv/bin/python benchmarks/train_speed.py --compete            # with a competing process
 
-Inputs have the paper's shapes (f_img 2048x7x7, f_obj 1024, M=8 zone graphs of 1024-d nodes),
-drawn at random over the hand-made toy scenes of ``tests/toys.py``: the benchmark measures the
-navigator + A3C loop (compute), not the feature store or the scene generator. Prints training
-env-steps/s (fp32 and bf16 autocast), GFLOP per training step (torch's FlopCounterMode), the
-achieved GFLOP/s, the fp32/bf16 matmul GFLOP/s of the same process (the roof), and evaluation
-env-steps/s.
+Shapes: ``demo`` = the demo's tiny-scale CLIP features (f_img 512x2x2) and rollout 10;
+``paper`` = f_img 2048x7x7 and rollout 30. Both: f_obj 1024, M=8 zone graphs of 1024-d nodes,
+2-layer LSTM(512), 16 envs per worker, drawn at random over the toy scenes of ``tests/toys.py``
+(the benchmark measures the navigator + A3C loop, not the feature store or the scene generator).
+Layouts ``WxT`` = W Hogwild worker processes of T torch threads each (``train.workers`` x
+``train.threads``); 2x1 runs the real :class:`~akgvp.rl.a3c.Learner` in two spawned processes
+on one shared model and shared Adam. Prints env-steps/s by wall clock (and, for one process,
+per CPU-second of this process, which other users' load disturbs less), GFLOP per env step
+(FlopCounterMode), the achieved share of the same process's fp32 / bf16 matmul roof, and
+evaluation env-steps/s at batch 64. Print ``uptime`` beside the figures: the machine is shared.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,28 +41,35 @@ from akgvp.graph.observe import view_features  # noqa: E402
 from akgvp.policy import create_navigator  # noqa: E402
 from akgvp.rl.a3c import Learner, SharedAdam  # noqa: E402
 from akgvp.rl.config import EvalConfig, RunConfig  # noqa: E402
+from akgvp.rl.device import resolve_device  # noqa: E402
 from akgvp.rl.evaluate import run_episodes  # noqa: E402
 from akgvp.rl.sensors import ObservationBuilder  # noqa: E402
 from akgvp.scenes.world import World  # noqa: E402
 from akgvp.seeding import rng  # noqa: E402
 
+#: (f_img channels, f_img side, rollout) of each shape set.
+SHAPES = {"demo": (512, 2, 10), "paper": (2048, 7, 30)}
+TARGETS = {"demo": 2000.0, "paper": 1000.0, "eval": 5000.0, "scaling": 1.6}
+
 
 class RandomStore:
-    """Random f_img / f_obj of the paper's shapes for every global state of ``world``."""
+    """Random f_img / f_obj of the given shape for every global state of ``world``."""
 
-    def __init__(self, world: World, channels: int = 2048, dim: int = 1024):
+    def __init__(self, world: World, channels: int = 2048, side: int = 7, dim: int = 1024):
         g = rng(0, "bench")
-        self.images = g.random((world.n_states, channels, 7, 7), dtype=np.float32).astype(np.float16)
+        self.images = g.random((world.n_states, channels, side, side), dtype=np.float32).astype(np.float16)
         self.object_features = g.standard_normal((22, dim)).astype(np.float32)
-        self.image_shape = (channels, 7, 7)
+        self.image_shape = (channels, side, side)
 
     def gather(self, states: np.ndarray) -> np.ndarray:
         return self.images[np.asarray(states)]
 
 
-def setup(layers: int):
+def setup(shape: str, layers: int = 2):
+    """``(world, builder, navigator)`` at ``shape``'s sizes (same weights every call)."""
+    channels, side, _ = SHAPES[shape]
     world = World([toy_scene(f"FloorPlan{i}", 4, 3) for i in (1, 2)])
-    store = RandomStore(world)
+    store = RandomStore(world, channels, side)
     g = rng(0, "graphs")
     graphs = {rt: KnowledgeGraph(rt, g.standard_normal((8, 1024)).astype(np.float32), g.random((8, 8)).astype(np.float32)) for rt in ROOM_TYPES}
     builder = ObservationBuilder(world, store, view_features(world, store.object_features))
@@ -62,62 +78,184 @@ def setup(layers: int):
     return world, builder, nav
 
 
-def matmul_gflops(dtype: torch.dtype, n: int = 1024, reps: int = 10) -> float:
-    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+def run_cfg(shape: str, envs: int, bf16: bool, device: str = "cpu") -> RunConfig:
+    return RunConfig.model_validate({"train": {"envs_per_worker": envs, "rollout": SHAPES[shape][2], "bf16": bf16, "device": device}})
+
+
+def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 1024, reps: int = 10) -> float:
+    a, b = torch.randn(n, n, device=device).to(dtype), torch.randn(n, n, device=device).to(dtype)
     a @ b
+    _sync(device)
     t = time.perf_counter()
     for _ in range(reps):
         a @ b
+    _sync(device)
     return 2 * n**3 * reps / (time.perf_counter() - t) / 1e9
 
 
-def train_speed(world, builder, nav, envs: int, steps: int, bf16: bool) -> tuple[float, float]:
-    """``(env-steps/s, GFLOP per env step)`` of the in-process A3C learner (fp32 FLOPs counted
-    by FlopCounterMode on one update; bf16 runs skip the count)."""
-    cfg = RunConfig.model_validate({"train": {"envs_per_worker": envs, "rollout": 30, "bf16": bf16}})
-    learner = Learner(cfg, world, builder, nav, nav, SharedAdam(nav.parameters()))
-    gflop = float("nan")
-    if not bf16:
-        learner.start_chunk(0)
-        with FlopCounterMode(display=False) as fc:
-            n = learner.update()
-        gflop = fc.get_total_flops() / n / 1e9
-    t = time.perf_counter()
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def gflop_per_step(shape: str, envs: int) -> float:
+    """fp32 GFLOP of one env step of training (forward, backward, Adam), by FlopCounterMode."""
+    world, builder, nav = setup(shape)
+    learner = Learner(run_cfg(shape, envs, False), world, builder, nav, nav, SharedAdam(nav.parameters()))
+    learner.start_chunk(0)
+    with FlopCounterMode(display=False) as fc:
+        n = learner.update()
+    return fc.get_total_flops() / n / 1e9
+
+
+def train_one_process(shape: str, envs: int, steps: int, bf16: bool, threads: int, device: torch.device) -> tuple[float, float]:
+    """``(env-steps/s wall, env-steps per CPU-s)`` of the in-process learner (one worker)."""
+    torch.set_num_threads(threads)
+    world, builder, nav = setup(shape)
+    nav.to(device)
+    learner = Learner(run_cfg(shape, envs, bf16, str(device)), world, builder, nav, nav, SharedAdam(nav.parameters()))
+    learner.run_chunk(0, 0, 1)  # warm-up: one update
+    _sync(device)
+    t, c = time.perf_counter(), time.process_time()
     s = learner.run_chunk(1, 0, steps)
-    return s["steps"] / (time.perf_counter() - t), gflop
+    _sync(device)
+    return s["steps"] / (time.perf_counter() - t), s["steps"] / (time.process_time() - c)
 
 
-def eval_speed(world, builder, nav, batch: int, episodes: int) -> float:
-    eps = sample_episodes(world.scenes, episodes, 0, "test")
+def _hogwild_worker(worker: int, shape: str, envs: int, steps: int, bf16: bool, threads: int, shared, optimizer, counter, barrier, out) -> None:
+    torch.set_num_threads(threads)
+    world, builder, local = setup(shape)
+    local.load_state_dict(shared.state_dict())
+    learner = Learner(run_cfg(shape, envs, bf16), world, builder, local, shared, optimizer, worker)
+    learner.run_chunk(0, 0, 1)  # warm-up
+    barrier.wait()
     t = time.perf_counter()
-    rows, _ = run_episodes(nav, world, builder, eps, EvalConfig(batch=batch, max_steps=100), seed=0)
-    return sum(r["L"] for r in rows) / (time.perf_counter() - t)
+    learner.run_chunk(1, 0, steps, counter)
+    out.put(time.perf_counter() - t)
+
+
+def train_hogwild(shape: str, envs: int, steps: int, bf16: bool, workers: int, threads: int) -> float:
+    """Aggregate env-steps/s (wall) of ``workers`` spawned Learner processes on one shared model."""
+    mp = torch.multiprocessing.get_context("spawn")
+    _, _, shared = setup(shape)
+    shared.share_memory()
+    optimizer = SharedAdam(shared.parameters()).share_memory()
+    counter, barrier, out = mp.Value("q", 0), mp.Barrier(workers), mp.Queue()
+    procs = [mp.Process(target=_hogwild_worker, args=(w, shape, envs, steps, bf16, threads, shared, optimizer, counter, barrier, out))
+             for w in range(workers)]
+    for p in procs:
+        p.start()
+    seconds = max(out.get() for _ in procs)
+    for p in procs:
+        p.join()
+    return counter.value / seconds
+
+
+def eval_speed(shape: str, batch: int, episodes: int, threads: int, device: torch.device, bf16: bool = False) -> tuple[float, float]:
+    """``(env-steps/s wall, env-steps per CPU-s)`` of :func:`run_episodes` at ``batch``."""
+    torch.set_num_threads(threads)
+    world, builder, nav = setup(shape)
+    nav.to(device).eval()
+    eps = sample_episodes(world.scenes, episodes, 0, "test")
+    ec = EvalConfig(batch=batch, max_steps=100)
+    run_episodes(nav, world, builder, eps[:batch], ec, seed=1, bf16=bf16)  # warm-up
+    t, c = time.perf_counter(), time.process_time()
+    rows, _ = run_episodes(nav, world, builder, eps, ec, seed=0, bf16=bf16)
+    n = sum(r["L"] for r in rows)
+    return n / (time.perf_counter() - t), n / (time.process_time() - c)
+
+
+def competitor() -> subprocess.Popen:
+    """Another CPU-bound process (one thread of fp32 matmuls) for the loaded measurements."""
+    code = "import torch\ntorch.set_num_threads(1)\na=torch.randn(512,512)\nwhile True: a@a"
+    return subprocess.Popen([sys.executable, "-c", code])
+
+
+def _layout(text: str) -> tuple[int, int]:
+    w, t = text.split("x")
+    return int(w), int(t)
+
+
+def measure_shape(shape: str, args, device: torch.device) -> dict:
+    """All figures of one shape set; prints them as it goes."""
+    res: dict = {"gflop": gflop_per_step(shape, args.envs), "train": {}}
+    steps = args.steps * SHAPES[shape][2] // 10 if shape == "paper" else args.steps
+    print(f"\n[{shape} shapes] f_img {SHAPES[shape][0]}x{SHAPES[shape][1]}x{SHAPES[shape][1]}, rollout {SHAPES[shape][2]}, "
+          f"{args.envs} envs/worker, {res['gflop']:.4f} GFLOP per env step (fp32 count)", flush=True)
+    for text in args.layouts:
+        w, t = _layout(text)
+        for bf16 in (False, True) if args.bf16 else (False,):
+            name = f"{text} {'bf16' if bf16 else 'fp32'}"
+            if w == 1:
+                wall, per_cpu = train_one_process(shape, args.envs, steps, bf16, t, device)
+                extra = f"({per_cpu:6.0f} per CPU-s)"
+            elif device.type == "cpu":
+                wall, extra = train_hogwild(shape, args.envs, steps, bf16, w, t), ""
+            else:
+                continue
+            roof = w * args.roof[(t, bf16)]
+            res["train"][name], res.setdefault("roof_pct", {})[name] = wall, 100 * wall * res["gflop"] / roof
+            print(f"  train {name:10s}: {wall:7.0f} env-steps/s {extra}  {wall * res['gflop']:6.1f} GFLOP/s = "
+                  f"{res['roof_pct'][name]:4.0f}% of the {roof:.0f} GFLOP/s {'bf16' if bf16 else 'fp32'} roof of {w}x{t} thread(s)", flush=True)
+    for t in sorted({_layout(x)[1] * _layout(x)[0] for x in args.layouts}):
+        for bf16 in (False, True) if args.bf16 else (False,):
+            name = f"{t} thread(s) {'bf16' if bf16 else 'fp32'}"
+            wall, per_cpu = eval_speed(shape, 64, args.eval_episodes, t, device, bf16)
+            res.setdefault("eval", {})[name] = wall
+            print(f"  eval  {name}, batch 64: {wall:7.0f} env-steps/s ({per_cpu:6.0f} per CPU-s)", flush=True)
+    return res
+
+
+def summary(results: dict) -> None:
+    """The acceptance targets beside the measured figures."""
+    print("\nacceptance (issue 16)             measured      target")
+    for shape in ("demo", "paper"):
+        if shape not in results:
+            continue
+        tr = results[shape]["train"]
+        best = max(tr, key=tr.get)
+        pct = results[shape]["roof_pct"][best]
+        print(f"  train {shape:5s} shapes, best {best:9s} {tr[best]:7.0f}/s   >= {TARGETS[shape]:.0f}/s"
+              + (f" (or >= {'40% of the bf16' if 'bf16' in best else '60% of the fp32'} roof: {pct:.0f}%)" if shape == "paper" else ""))
+        one = [v for k, v in tr.items() if k.startswith("1x1 fp32")]
+        for k in ("1x2 fp32", "2x1 fp32"):
+            if one and k in tr:
+                print(f"    {k} / 1x1 fp32 = {tr[k] / one[0]:.2f}x   >= {TARGETS['scaling']}x")
+        ev = results[shape].get("eval", {})
+        if ev:
+            e = max(ev, key=ev.get)
+            print(f"  eval  {shape:5s} shapes, batch 64, {e}: {ev[e]:7.0f}/s   >= {TARGETS['eval']:.0f}/s")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=1920, help="training env steps per fp32 measurement")
-    ap.add_argument("--bf16-steps", type=int, default=480, help="training env steps per bf16 measurement (slow without AMX; 0 = skip)")
+    ap.add_argument("--shapes", nargs="+", choices=tuple(SHAPES), default=list(SHAPES))
+    ap.add_argument("--layouts", nargs="+", default=["1x1", "1x2", "2x1"], help="WORKERSxTHREADS, e.g. 1x1 1x2 2x1")
+    ap.add_argument("--steps", type=int, default=3200, help="training env steps per measurement (paper shapes: x3)")
     ap.add_argument("--envs", type=int, default=16, help="envs per worker")
-    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="torch thread counts to measure")
-    ap.add_argument("--layers", type=int, nargs="+", default=[2, 1], help="LSTM layers (released: 2)")
-    ap.add_argument("--eval-episodes", type=int, default=64, help="evaluation episodes (one room type)")
+    ap.add_argument("--no-bf16", dest="bf16", action="store_false", help="skip the bf16 autocast measurements")
+    ap.add_argument("--eval-episodes", type=int, default=128, help="evaluation episodes")
+    ap.add_argument("--device", default="cpu", help="auto | cpu | cuda[:N] (2-worker layouts: CPU only)")
+    ap.add_argument("--compete", action="store_true", help="run a competing CPU-bound process during the measurements")
     args = ap.parse_args()
-    print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}")
-    for threads in args.threads:
-        torch.set_num_threads(threads)
-        roof32, roof16 = matmul_gflops(torch.float32), matmul_gflops(torch.bfloat16, reps=2)
-        print(f"\n[{threads} thread(s)] matmul roof: fp32 {roof32:.1f} GFLOP/s, bf16 {roof16:.1f} GFLOP/s", flush=True)
-        for layers in args.layers:
-            world, builder, nav = setup(layers)
-            sps, gflop = train_speed(world, builder, nav, args.envs, args.steps, False)
-            print(f"  train  lstm_layers={layers} fp32: {sps:7.0f} env-steps/s, {gflop:.3f} GFLOP/step, "
-                  f"{sps * gflop:5.1f} GFLOP/s ({100 * sps * gflop / roof32:.0f}% of the matmul roof)", flush=True)
-            if args.bf16_steps:
-                sps16, _ = train_speed(world, builder, nav, args.envs, args.bf16_steps, True)
-                print(f"  train  lstm_layers={layers} bf16 autocast: {sps16:7.0f} env-steps/s", flush=True)
-            nav.eval()
-            print(f"  eval   lstm_layers={layers} fp32 batch 64: {eval_speed(world, builder, nav, 64, args.eval_episodes):7.0f} env-steps/s", flush=True)
+    device = resolve_device(args.device, "--device")
+    print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, device {device}, "
+          f"load avg {os.getloadavg()[0]:.1f}" + (torch.cuda.get_device_name(device) if device.type == "cuda" else ""))
+    args.roof = {}
+    for t in sorted({_layout(x)[1] for x in args.layouts}):
+        torch.set_num_threads(t)
+        args.roof[(t, False)] = matmul_gflops(torch.float32, device)
+        args.roof[(t, True)] = matmul_gflops(torch.bfloat16, device, reps=4)
+        print(f"matmul roof, {t} thread(s): fp32 {args.roof[(t, False)]:.0f} GFLOP/s, bf16 {args.roof[(t, True)]:.0f} GFLOP/s")
+    comp = competitor() if args.compete else None
+    try:
+        results = {shape: measure_shape(shape, args, device) for shape in args.shapes}
+    finally:
+        if comp is not None:
+            comp.kill()
+    summary(results)
+    print(f"load avg at the end {os.getloadavg()[0]:.1f}" + (" (with the competing process)" if comp else ""))
+
 
 if __name__ == "__main__":
     main()
