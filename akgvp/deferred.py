@@ -10,7 +10,9 @@ forward) whose backward, while a :func:`deferred_weight_grads` block is open, re
 input's gradient and leaves the pair ``(grad_out, input)`` on the layer's tape; :func:`flush`
 then adds ``grad_out^T @ input`` over the whole rollout in ONE matmul to ``weight.grad`` (and
 ``grad_out.sum(0)`` to ``bias.grad``). The result is the same gradient (sums reassociated, so
-equal up to float rounding); outside the block the layer is a plain ``nn.Linear``.
+equal up to float rounding); outside the block the layer is a plain ``nn.Linear``. Under bf16
+autocast the forward runs in bf16 (autocast's cached weight cast) and both gradient products in
+fp32 from the recorded bf16 values.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ class _TapedLinear(torch.autograd.Function):
     def backward(ctx, grad_out: Tensor):
         x, weight = ctx.saved_tensors
         ctx.tape.append((grad_out, x))
-        grad_x = grad_out.to(weight.dtype) @ weight if ctx.needs_input_grad[0] else None
+        grad_x = (grad_out.to(weight.dtype) @ weight).to(x.dtype) if ctx.needs_input_grad[0] else None
         return grad_x, None, None, None
 
 
@@ -49,7 +51,7 @@ class DeferredLinear(nn.Linear):
     tape: list | None = None
 
     def forward(self, x: Tensor) -> Tensor:
-        if self.tape is None or not torch.is_grad_enabled() or torch.is_autocast_enabled(x.device.type):
+        if self.tape is None or not torch.is_grad_enabled():
             return super().forward(x)
         return _TapedLinear.apply(x, self.weight, self.bias, self.tape)
 

@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/features.py                  # clip-rn50 full (RN50, 224x224)
     .venv/bin/python benchmarks/features.py --scale tiny --frames 512
+    .venv/bin/python benchmarks/features.py --device cuda --frames 512 --batch 128 --skip-probe
 
 Encodes a temporary world (toy scenes from tests/toys.py at the encoder's input size, written
 with the scene contract), so it needs no built world. Random-init weights: throughput does not
@@ -54,12 +55,15 @@ def _rates(n: int, start: tuple[float, float]) -> tuple[float, float]:
 
 def bare_rate(encoder, frames: np.ndarray, batch: int) -> tuple[float, float]:
     """images/s of the trunk body alone on already preprocessed channels_last batches (wall, cpu)."""
-    xs = [encoder.trunk.preprocess(torch.from_numpy(np.array(frames[i : i + batch]))).contiguous(memory_format=torch.channels_last)
+    device = encoder.trunk.mean.device
+    xs = [encoder.trunk.preprocess(torch.from_numpy(np.array(frames[i : i + batch])).to(device)).contiguous(memory_format=torch.channels_last)
           for i in range(0, len(frames), batch)]
     with torch.inference_mode():
         start = _clocks()
         for x in xs:
             encoder.trunk.body(x)
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
         return _rates(len(frames), start)
 
 
@@ -104,12 +108,16 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--skip-probe", action="store_true", help="only the build-vs-bare figures")
+    ap.add_argument("--device", default="cpu", help="auto | cpu | cuda[:N] (as `akgvp features build --device`)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     size = INPUT_SIZE[args.scale]
     print(f"machine: {os.cpu_count()} cores, torch {torch.__version__}, threads {args.threads}, load avg {os.getloadavg()[0]:.1f}")
     encoder = create_encoder(args.encoder, "random-init", args.scale)
     encoder.set_channels_last(True)
+    device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    encoder.trunk.to(device)
+    print(f"device: {device}" + (f" ({torch.cuda.get_device_name(device)})" if device.startswith("cuda") else ""))
     with tempfile.TemporaryDirectory(prefix="akgvp-bench-") as d:
         world = temp_world(Path(d), args.frames, size)
         frames = np.concatenate([np.asarray(s.frames) for s in world.scenes])

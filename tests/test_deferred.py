@@ -12,14 +12,14 @@ from akgvp.policy import create_navigator
 torch.set_num_threads(1)
 
 
-def _grads(nav, deferred: bool) -> dict[str, torch.Tensor]:
+def _grads(nav, deferred: bool, bf16: bool = False) -> dict[str, torch.Tensor]:
     world, builder, _ = toy_setup(channels=16, dim=24)
     env = VecObjectNav(world, 5, seed=3)
     eo, state, loss = env.reset(), None, 0.0
     torch.manual_seed(0)
     nav.zero_grad(set_to_none=True)
     ctx = deferred_weight_grads(nav) if deferred else torch.enable_grad()
-    with ctx:
+    with ctx, torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
         for t in range(6):
             out = nav(builder(eo), state)
             state = out.state
@@ -40,3 +40,13 @@ def test_deferred_weight_grads_equal_autograd():
         torch.testing.assert_close(deferred[k], plain[k], rtol=1e-5, atol=1e-6, msg=k)
     assert deferred["core.lstm.cells.0.weight"].abs().sum() > 0
     assert all(m.tape is None for m in nav.modules() if isinstance(m, DeferredLinear))
+
+
+def test_deferred_weight_grads_under_bf16_autocast_match_autograd_to_bf16_precision():
+    _, builder, graphs = toy_setup(channels=16, dim=24)
+    torch.manual_seed(1)
+    nav = create_navigator("akgvp-base", builder.dims, {"hidden": 32, "dropout": 0.0}, graphs=graphs)
+    plain, deferred = _grads(nav, False, bf16=True), _grads(nav, True, bf16=True)
+    for k in ("core.lstm.cells.0.weight", "core.lstm.cells.1.weight", "controller.gcn.layers.0.weight"):
+        rel = (deferred[k] - plain[k]).norm() / plain[k].norm()
+        assert deferred[k].dtype == torch.float32 and rel < 0.05, (k, float(rel))

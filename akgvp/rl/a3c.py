@@ -112,20 +112,24 @@ class Learner:
             self.stats["reward"] += float(self._ep_reward[i])
             self._ep_reward[i] = 0.0
 
+    def _rollout_step(self, lps: list, ents: list, vals: list, rews: list, dones: list) -> None:
+        """One step of all B episodes: act, step the env, append the loss terms of the step."""
+        out = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state)
+        a, lp, ent = self._act(out.logits)
+        self.env_obs, r, done, info = self.env.step(a.cpu().numpy())
+        lps.append(lp), ents.append(ent), vals.append(out.value.float())
+        rews.append(torch.from_numpy(r)), dones.append(torch.from_numpy(done))
+        self.nav_state = out.state
+        self._record(r, done, info)
+
     def rollout(self) -> dict[str, torch.Tensor]:
         """``rollout`` steps of all B episodes; returns the A3C loss terms (with gradients)."""
         lps, ents, vals, rews, dones = [], [], [], [], []
-        for _ in range(self.tc.rollout):
-            with autocast(self.device, self.tc.bf16):
-                out = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state)
-            a, lp, ent = self._act(out.logits)
-            self.env_obs, r, done, info = self.env.step(a.cpu().numpy())
-            lps.append(lp), ents.append(ent), vals.append(out.value.float())
-            rews.append(torch.from_numpy(r)), dones.append(torch.from_numpy(done))
-            self.nav_state = out.state
-            self._record(r, done, info)
-        with torch.no_grad(), autocast(self.device, self.tc.bf16):
-            bootstrap = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state).value.float()
+        with autocast(self.device, self.tc.bf16):  # one block: autocast casts each weight once per rollout
+            for _ in range(self.tc.rollout):
+                self._rollout_step(lps, ents, vals, rews, dones)
+            with torch.no_grad():
+                bootstrap = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state).value.float()
         self.nav_state = {k: v.detach() for k, v in self.nav_state.items()}
         tc, dev = self.tc, self.device
         return a3c_loss(torch.stack(lps), torch.stack(ents), torch.stack(vals), torch.stack(rews).to(dev), torch.stack(dones).to(dev),

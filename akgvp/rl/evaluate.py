@@ -96,10 +96,10 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
 
     for i in np.flatnonzero(obs.active):
         open_slot(int(i))
-    with torch.no_grad():
+    with torch.no_grad(), autocast(model_device(model), bf16):  # one block: weights cast once
         while not env.finished:
             act = np.flatnonzero(obs.active)  # finished slots are left out of the forward pass
-            out, state = _forward(model, builder, obs, state, act, bf16)
+            out, state = _forward(model, builder, obs, state, act)
             actions = np.zeros(env.n, dtype=np.int64)
             actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], ec.greedy)
             probs = torch.softmax(out.logits.float(), 1).cpu().numpy()
@@ -121,14 +121,13 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
     return rows, traces
 
 
-def _forward(model, builder, obs, state, act: np.ndarray, bf16: bool):
+def _forward(model, builder, obs, state, act: np.ndarray):
     """The navigator on the rows ``act`` only; returns its output and the full-batch state."""
     sub = obs if len(act) == len(obs.active) else dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
     dev = model_device(model)
     rows = torch.from_numpy(act).to(dev)
     sub_state = None if state is None else {k: v[rows] for k, v in state.items()}
-    with autocast(dev, bf16):
-        out = model(to_device(builder(sub), dev), sub_state)
+    out = model(to_device(builder(sub), dev), sub_state)
     if state is None:
         return out, dict(out.state)
     for k, v in out.state.items():
