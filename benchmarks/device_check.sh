@@ -18,7 +18,7 @@ timeout 130 "$py" benchmarks/train_speed.py --shapes paper --layouts 1x1 --devic
 echo "== training + evaluation at the paper's shapes: cpu (1 and $cores threads, fp32)"
 timeout 170 "$py" benchmarks/train_speed.py --shapes paper --layouts 1x1 "1x$cores" --device cpu --steps 1600 --eval-episodes 128 --no-bf16
 echo "== features, full RN50 (224x224): $dev"
-timeout 50 "$py" benchmarks/features.py --scale full --frames 1536 --batch 128 --skip-probe --device "$dev"
+timeout 50 "$py" benchmarks/features.py --scale full --frames 768 --batch 128 --skip-probe --device "$dev"
 echo "== features, full RN50 (224x224): cpu ($cores threads)"
 timeout 80 "$py" benchmarks/features.py --scale full --frames 192 --batch 32 --skip-probe --device cpu --threads "$cores"
 uptime
