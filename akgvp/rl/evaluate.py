@@ -29,9 +29,10 @@ from ..envs.trace import EpisodeTrace
 from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
 from ..seeding import rng
-from .a3c import _autocast, torch_threads
+from .a3c import torch_threads
 from .checkpoint import load_checkpoint, load_model_state
 from .config import EvalConfig, RunConfig
+from .device import autocast, model_device, resolve_device, to_device
 from .tde import summarize_tde, write_tde
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
@@ -66,7 +67,7 @@ def _limits(ec: EvalConfig) -> dict[str, int]:
 
 def _choose(logits: torch.Tensor, slots: list[_Slot | None], t: np.ndarray, greedy: bool) -> np.ndarray:
     """Greedy argmax, or Gumbel-max sampling with each slot's own per-episode noise."""
-    lg = logits.float().numpy()
+    lg = logits.float().cpu().numpy()
     if greedy:
         return lg.argmax(1)
     g = np.stack([s.noise[min(int(ti), len(s.noise) - 1)] if s is not None else np.zeros(lg.shape[1]) for s, ti in zip(slots, t, strict=True)])
@@ -104,15 +105,15 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
 
     for i in np.flatnonzero(obs.active):
         open_slot(int(i))
-    with torch.no_grad():
+    with torch.no_grad(), autocast(model_device(model), bf16):  # one block: weights cast once
         while not env.finished:
             act = np.flatnonzero(obs.active)  # finished slots are left out of the forward pass
-            out, state = _forward(model, builder, obs, state, act, bf16)
+            out, state = _forward(model, builder, obs, state, act)
             if tde is not None and out.info and "tde_scale" in out.info:
-                tde.append(out.info["tde_scale"].float().reshape(-1).numpy().copy())
+                tde.append(out.info["tde_scale"].float().reshape(-1).cpu().numpy().copy())
             actions = np.zeros(env.n, dtype=np.int64)
             actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], ec.greedy)
-            probs = torch.softmax(out.logits.float(), 1).numpy()
+            probs = torch.softmax(out.logits.float(), 1).cpu().numpy()
             post = step_states(world, obs.state, actions, obs.target)[0] - world.offsets[obs.scene]
             nxt, reward, done, info = env.step(actions)
             for j, i in enumerate(act):
@@ -131,13 +132,13 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
     return rows, traces
 
 
-def _forward(model, builder, obs, state, act: np.ndarray, bf16: bool):
+def _forward(model, builder, obs, state, act: np.ndarray):
     """The navigator on the rows ``act`` only; returns its output and the full-batch state."""
     sub = obs if len(act) == len(obs.active) else dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
-    rows = torch.from_numpy(act)
+    dev = model_device(model)
+    rows = torch.from_numpy(act).to(dev)
     sub_state = None if state is None else {k: v[rows] for k, v in state.items()}
-    with _autocast(bf16):
-        out = model(builder(sub), sub_state)
+    out = model(to_device(builder(sub), dev), sub_state)
     if state is None:
         return out, dict(out.state)
     for k, v in out.state.items():
@@ -205,6 +206,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     ckpt = load_checkpoint(checkpoint)
     model = open_training(cfg).make_navigator()
     load_model_state(model, ckpt, checkpoint, cfg.navigator.name)
+    model.to(resolve_device(cfg.train.device))
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     tde: list[np.ndarray] = []
     with torch_threads(cfg.train.threads):
