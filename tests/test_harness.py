@@ -346,7 +346,7 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
         assert {a.path for a in t.client.list_artifacts(o.run_id)} >= {"checkpoint", "eval"}
     assert out[1].job.cfg.train.zero_shot and out[1].job.cfg.eval.episodes == "zeroshot-test"
     ci = t.client.get_run(out[0].run_id)  # AKGVP (CI): the per-step TDE scale is logged
-    assert -0.001 <= ci.data.metrics["tde_scale_mean"] <= 0.8 and ci.data.metrics["tde_steps"] > 0
+    assert -0.001 <= ci.data.metrics["test_tde_scale_mean"] <= 0.8 and ci.data.metrics["test_tde_steps"] > 0
     assert {a.path for a in t.client.list_artifacts(out[0].run_id, "eval")} >= {"eval/tde_scale.json", "eval/tde_scale.png"}
     again = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
     assert [o.action for o in again] == ["skip", "skip", "reuse", "skip"]
@@ -444,7 +444,7 @@ def test_the_runner_evaluates_and_logs_the_best_checkpoint_not_the_last(setup):
     assert out[0].status == "finished"
     t = Tracking(uri)
     run = t.client.get_run(out[0].run_id)
-    assert run.data.metrics["SR"] == pytest.approx(0.9)  # the best-on-val checkpoint was evaluated
+    assert run.data.metrics["test_SR"] == pytest.approx(0.9)  # the best-on-val checkpoint was evaluated
     assert [a.path for a in t.client.list_artifacts(out[0].run_id, "checkpoint")] == ["checkpoint/best.json"]
 
 
