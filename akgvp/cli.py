@@ -18,6 +18,7 @@ from .errors import InputError
 COMMAND_MODULES: tuple[str, ...] = (
     "akgvp.scenes.cli",
     "akgvp.envs.cli",
+    "akgvp.pretrain.cli",
     "akgvp.encoders.cli",
     "akgvp.graph.cli",
     "akgvp.rl.cli",

@@ -44,7 +44,8 @@ def file_sha256(path: str | Path) -> str:
 def resolve_weights(weights: str, tags: tuple[str, ...], how_to: str) -> tuple[str, str]:
     """Classify ``weights`` as ``("random-init" | "tag" | "file", stamp)``.
 
-    The stamp is ``"random-init"``, the tag itself, or ``"file:<sha256[:12]>"``. A name that is
+    The stamp is ``"random-init"``, the tag itself, ``"inworld:<corpus>:s<steps>:<sha12>"`` for a
+    file that ``akgvp pretrain`` wrote (its sidecar names the file's sha256), or ``"file:<sha256[:12]>"``. A name that is
     neither a known tag nor an existing file is an :class:`InputError` that says ``how_to``.
     """
     if weights == RANDOM_INIT:
@@ -53,8 +54,23 @@ def resolve_weights(weights: str, tags: tuple[str, ...], how_to: str) -> tuple[s
         return "tag", weights
     path = Path(weights).expanduser()
     if path.is_file():
-        return "file", f"file:{file_sha256(path)[:12]}"
+        sha = file_sha256(path)
+        return "file", _inworld_stamp(path, sha) or f"file:{sha[:12]}"
     raise InputError(path, "weights", f"'{RANDOM_INIT}', one of {list(tags)} or an existing weights file ({how_to})", "missing")
+
+
+def _inworld_stamp(path: Path, sha: str) -> str | None:
+    """The stamp of an in-world pre-trained file (``akgvp pretrain``: ``inworld:<corpus>:s<steps>:<sha12>``)
+    from its sidecar ``<file>.stamp.json``, if the sidecar names this very file's sha256."""
+    import json
+
+    side = Path(str(path) + ".stamp.json")
+    try:
+        meta = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return None
+    stamp = meta.get("stamp") if isinstance(meta, dict) and meta.get("sha256") == sha else None
+    return stamp if isinstance(stamp, str) and stamp.startswith("inworld:") else None
 
 
 class FrozenBatchNormMixin(nn.Module):

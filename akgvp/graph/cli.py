@@ -36,6 +36,9 @@ def register(sub) -> None:
     b.add_argument("--out", default=None, help="output folder (default <data>/<world>/<profile>/graphs/<tag>)")
     b.add_argument("--figures", default=None, help="picture folder (default reports/graph/<world>-<profile>/<tag>)")
     b.add_argument("--no-figures", action="store_true", help="skip the pictures")
+    b.add_argument("--detector", choices=("oracle", "learned"), default="oracle",
+                   help="what reports the goal objects of each view: oracle (ground truth) | learned (`akgvp pretrain detector`)")
+    b.add_argument("--detector-weights", default=None, help="learned detector file (default <data>/<world>/<profile>/pretrained/detector.pt)")
     b.set_defaults(func=run_build)
 
 
@@ -110,7 +113,7 @@ def run_build(args) -> int:
     from ..scenes.world import World
     from .artifact import save_graphs
     from .build import build_graphs
-    from .observe import masked_detector
+    from .observe import ground_truth_detector, masked_detector
 
     profile = get_profile(args.profile)
     paths = world_paths(args.world, profile.name, args.data_root)
@@ -120,16 +123,23 @@ def run_build(args) -> int:
 
     tag = encoder_tag(args.encoder, args.weights, scale)
     obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, scale)
-    out = Path(args.out) if args.out else paths.graphs(tag)
+    base_det, det_tag = None, ""
+    if args.detector == "learned":
+        from ..pretrain.detector import LearnedDetector, default_detector_weights
+
+        base_det = LearnedDetector(args.detector_weights or default_detector_weights(paths.base), paths.base / "detections")
+        det_tag = f"+{base_det.tag}"
+    out = Path(args.out) if args.out else paths.graphs(tag + det_tag)
     fig_dir = Path(args.figures) if args.figures else Path("reports") / "graph" / f"{args.world}-{profile.name}" / tag
     common = {"encoder": tag, "weights_stamp": stamp, "world": args.world, "profile": profile.name,
               "zones": args.zones, "epsilon": args.epsilon, "seed": args.seed,
-              "object_features_sha256": hashlib.sha256(obj.tobytes()).hexdigest()}
+              "object_features_sha256": hashlib.sha256(obj.tobytes()).hexdigest(),
+              "detector": "oracle" if base_det is None else base_det.stamp}
     jobs = [(k, zs) for zs in (False, True) for k in ("continuous", "discrete")]
     with Progress() as bar:
         task = bar.add_task("graph build", total=len(jobs) * len(world.scenes))
         for kind, zero_shot in jobs:
-            det = masked_detector(ZERO_SHOT_HELD_OUT) if zero_shot else None
+            det = masked_detector(ZERO_SHOT_HELD_OUT, base_det or ground_truth_detector) if zero_shot else base_det
             result = build_graphs(world.scenes, obj, kind=kind, zones=args.zones, epsilon=args.epsilon,
                                   seed=args.seed, detector=det, on_scene=lambda _n: bar.advance(task))
             held = list(ZERO_SHOT_HELD_OUT) if zero_shot else []

@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..envs.config import RewardConfig
 
 #: What stands where the papers ran a detector (see ``RunConfig.detector``).
-Detector = Literal["oracle", "none"]
+Detector = Literal["oracle", "none", "learned"]
 DETECTORS: tuple[str, ...] = get_args(Detector)
 #: Encoder architecture scales (see ``EncoderConfig.scale``).
 EncoderScale = Literal["auto", "full", "tiny"]
@@ -94,5 +94,6 @@ class RunConfig(_Model):
     navigator: NavigatorConfig = Field(default_factory=NavigatorConfig, description="Navigator.")
     train: TrainConfig = Field(default_factory=TrainConfig, description="Training.")
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Evaluation.")
-    detector: Detector = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action. EmbCLIP and Random never read it.")
+    detector: Detector = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action; 'learned' = the detector pre-trained on the in-world corpus (`akgvp pretrain detector`, file: detector_weights) at its thresholds. EmbCLIP and Random never read it.")
+    detector_weights: str | None = Field(None, description="Weights file of the learned detector (detector: learned); default <data>/<world>/<profile>/pretrained/detector.pt.")
     seed: int = Field(0, description="Seed of everything in this run.")

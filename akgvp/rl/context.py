@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from ..envs.episodes import SPLIT_FILES, Episode, load_episodes
@@ -41,14 +42,32 @@ def run_paths(cfg: RunConfig) -> WorldPaths:
     return world_paths(cfg.world, cfg.profile, cfg.data_root)
 
 
+def learned_detector(cfg: RunConfig):
+    """The run's :class:`~akgvp.pretrain.detector.LearnedDetector` (``detector: learned``), else None."""
+    if cfg.detector != "learned":
+        return None
+    from ..pretrain.detector import LearnedDetector, default_detector_weights
+
+    base = run_paths(cfg).base
+    return LearnedDetector(cfg.detector_weights or default_detector_weights(base), base / "detections")
+
+
+def graph_tag(cfg: RunConfig) -> str:
+    """Folder of the run's graphs: the encoder tag, ``+det-<sha12>`` when built from the learned detector."""
+    det = learned_detector(cfg)
+    return encoder_tag(cfg) if det is None else f"{encoder_tag(cfg)}+{det.tag}"
+
+
 def open_builder(cfg: RunConfig, world: World) -> ObservationBuilder:
     """Feature store + current-view graph features of ``world``."""
     from ..encoders.store import FeatureStore
     from ..graph.observe import view_features
 
     store = FeatureStore.open(run_paths(cfg).features(encoder_tag(cfg)), world)
-    return ObservationBuilder(world, store, view_features(world, store.object_features), cfg.detector,
-                              frames=not cfg.encoder.frozen)
+    det = learned_detector(cfg)
+    detections = None if det is None else np.concatenate([det(s) for s in world.scenes])
+    return ObservationBuilder(world, store, view_features(world, store.object_features, det), cfg.detector,
+                              frames=not cfg.encoder.frozen, detections=detections)
 
 
 @dataclass
@@ -86,7 +105,10 @@ def navigator_context(cfg: RunConfig, train_world: World) -> dict:
     from ..policy.priors import build_priors
 
     ctx: dict = {"train_world": train_world, "priors": build_priors(train_world), "zero_shot": cfg.train.zero_shot}
-    gdir = run_paths(cfg).graphs(encoder_tag(cfg))
+    det = learned_detector(cfg)
+    if det is not None:
+        ctx["detector"] = det
+    gdir = run_paths(cfg).graphs(graph_tag(cfg))
     if cfg.train.zero_shot:
         gdir = gdir / "zeroshot"
     ctx["graphs_dir"] = gdir

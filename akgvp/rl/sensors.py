@@ -3,7 +3,7 @@
 The environment speaks in global state indices (:class:`~akgvp.envs.vec.EnvObs`); navigators
 read features (:class:`~akgvp.policy.base.Obs`). The builder gathers, per row: the image map of
 the state from the feature store, the target's object feature, the detected goal categories
-(ground-truth visibility, or none: ``RunConfig.detector``) and the current view's graph feature (eq. 1 on the current view,
+(ground-truth visibility, the learned detector, or none: ``RunConfig.detector``) and the current view's graph feature (eq. 1 on the current view,
 :func:`akgvp.graph.observe.view_features`).
 """
 
@@ -27,7 +27,7 @@ class ObservationBuilder:
     """
 
     def __init__(self, world: World, store, view_features: tuple[np.ndarray, np.ndarray] | None = None,
-                 detector: str = "oracle", frames: bool = False):
+                 detector: str = "oracle", frames: bool = False, detections: np.ndarray | None = None):
         if detector not in DETECTORS:
             raise ValueError(f"detector must be one of {DETECTORS}, got {detector!r}")
         self.world, self.store = world, store
@@ -46,8 +46,16 @@ class ObservationBuilder:
         self.view_feature = torch.from_numpy(np.ascontiguousarray(vf, dtype=np.float32))
         self.view_has_object = torch.from_numpy(np.asarray(has, dtype=bool))
         visible = np.asarray(world.category_visible, dtype=bool)
-        #: ``(G, 22)`` what the detector reports per global state: ground truth, or nothing.
-        self.visible = torch.from_numpy(visible if detector == "oracle" else np.zeros_like(visible))
+        if detector == "learned":
+            if detections is None or np.shape(detections) != visible.shape:
+                raise ValueError(f"detector 'learned' needs detections of shape {visible.shape}, got "
+                                 f"{None if detections is None else np.shape(detections)}")
+            visible = np.asarray(detections, dtype=bool)
+        elif detector == "none":
+            visible = np.zeros_like(visible)
+        #: ``(G, 22)`` what the detector reports per global state: ground truth, the learned
+        #: detector's decisions (``detections``, precomputed once per world), or nothing.
+        self.visible = torch.from_numpy(visible)
 
     @property
     def dims(self) -> InputDims:

@@ -120,10 +120,10 @@ def _object_features(cfg: RunConfig, world: World, kind: str) -> np.ndarray | No
 def scene_zones(cfg: RunConfig, world: World, scene: Scene, smap) -> ZoneLayout | None:
     """Zones of ``scene`` from the run's knowledge graph, or None when the run has no graph built."""
     from ..graph.artifact import load_graphs
-    from ..rl.context import encoder_tag, run_paths
+    from ..rl.context import graph_tag, run_paths
 
     kind = _graph_kind(cfg)
-    gdir = run_paths(cfg).graphs(encoder_tag(cfg))
+    gdir = run_paths(cfg).graphs(graph_tag(cfg))
     if not (gdir / kind / "manifest.json").is_file():
         return None
     graph = load_graphs(gdir, kind).get(scene.room_type)

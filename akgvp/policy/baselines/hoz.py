@@ -46,22 +46,24 @@ def _is_discrete(graphs) -> bool:
     return first.manifest.get("kind") == "discrete"
 
 
-def _from_world(opts: HOZOptions, world, train_scenes, zero_shot: bool, seed: int):
-    """Discrete graphs built from the world's (training) scenes, the zero-shot categories hidden
-    from the detector when ``zero_shot``."""
+def _from_world(opts: HOZOptions, world, train_scenes, zero_shot: bool, seed: int, base_detector=None):
+    """Discrete graphs built from the world's (training) scenes as ``base_detector`` (default ground
+    truth; the run's learned detector when the context has one) reports them, the zero-shot
+    categories hidden from it when ``zero_shot``."""
     from ...constants import ZERO_SHOT_HELD_OUT
     from ...graph.build import build_graphs
-    from ...graph.observe import masked_detector
+    from ...graph.observe import ground_truth_detector, masked_detector
 
     names = set(train_scenes) if train_scenes is not None else set(world.names)
     scenes = [s for s in world.scenes if s.name in names]
-    detector = masked_detector(ZERO_SHOT_HELD_OUT) if zero_shot else None
+    base = base_detector or ground_truth_detector
+    detector = masked_detector(ZERO_SHOT_HELD_OUT, base) if zero_shot else base
     return build_graphs(scenes, None, kind="discrete", zones=opts.zones, epsilon=opts.epsilon, seed=seed,
                         detector=detector).graphs
 
 
 def build_controller(opts: HOZOptions, *, controller=None, discrete_graphs=None, graphs=None, graphs_dir=None,
-                     world=None, train_scenes=None, zero_shot: bool = False, seed: int = 0):
+                     world=None, train_scenes=None, zero_shot: bool = False, seed: int = 0, detector=None):
     """The discrete high-level controller from the context, first match wins: a ready
     ``controller=``; ``discrete_graphs=``; ``graphs=`` if its manifest says ``kind: discrete``;
     ``graphs_dir/discrete`` (``akgvp graph build`` output, the trainer's ``graphs_dir=``); the
@@ -76,7 +78,7 @@ def build_controller(opts: HOZOptions, *, controller=None, discrete_graphs=None,
     if discrete_graphs is None and graphs_dir is not None and (Path(graphs_dir) / "discrete" / "manifest.json").is_file():
         discrete_graphs = load_graphs(graphs_dir, "discrete")
     if discrete_graphs is None and world is not None:
-        discrete_graphs = _from_world(opts, world, train_scenes, zero_shot, seed)
+        discrete_graphs = _from_world(opts, world, train_scenes, zero_shot, seed, detector)
     if discrete_graphs is None:
         raise ValueError("hoz needs discrete zone graphs: pass discrete_graphs=, graphs_dir= or train_world=")
     return DiscreteHighLevelController(discrete_graphs, lambda_init=opts.lambda_init)
@@ -111,13 +113,13 @@ class HOZNavigator(Navigator):
 
     def __init__(self, dims: InputDims, opts: HOZOptions, *, controller=None, discrete_graphs=None, graphs=None,
                  graphs_dir=None, train_world=None, world=None, train_scenes=None, zero_shot: bool = False,
-                 seed: int = 0, **_context):
+                 seed: int = 0, detector=None, **_context):
         super().__init__()
         self.opts, self.dims = opts, dims
         self.controller = build_controller(
             opts, controller=controller, discrete_graphs=discrete_graphs, graphs=graphs, graphs_dir=graphs_dir,
             world=train_world if train_world is not None else world, train_scenes=train_scenes,
-            zero_shot=zero_shot, seed=seed)
+            zero_shot=zero_shot, seed=seed, detector=detector)
         gra = self.controller.dim
         self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
         self.target = RowMaps(2, mlp=True, relu=True, side=dims.img_size)

@@ -1,0 +1,151 @@
+"""``akgvp corpus build`` and ``akgvp pretrain clip|imagenet|detector`` (resumable)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+#: Steps and batch of each pre-training per profile (tiny: the tests, seconds).
+STEPS = {"tiny": {"clip": 12, "imagenet": 12, "detector": 12},
+         "demo": {"clip": 300, "imagenet": 150, "detector": 300}}
+BATCH = {"tiny": 64, "demo": 128}
+FULL_STEPS, FULL_BATCH = {"clip": 5000, "imagenet": 5000, "detector": 5000}, 256
+WEIGHT_NAMES = {"clip": "clip-rn50", "imagenet": "imagenet-rn50", "detector": "detector"}
+
+
+def register(sub) -> None:
+    c = sub.add_parser("corpus", help="the pre-training corpus: scenes no navigation split uses, labelled")
+    csub = c.add_subparsers(dest="corpus_command", metavar="CORPUS_COMMAND", required=True)
+    b = csub.add_parser("build", help="render and label the corpus scenes (resumable)")
+    _world_args(b)
+    b.add_argument("--per-type", type=int, default=None, help="corpus scenes per room type (default: the profile's)")
+    b.add_argument("--seed", type=int, default=0, help="world seed (the navigation world's)")
+    b.set_defaults(func=cmd_corpus)
+
+    p = sub.add_parser("pretrain", help="pre-train an encoder or the detector on the corpus (in-world weights)")
+    psub = p.add_subparsers(dest="pretrain_command", metavar="PRETRAIN_COMMAND", required=True)
+    for kind, text in (("clip", "open_clip CLIP, contrastive (ClipLoss) on frame captions"),
+                       ("imagenet", "torchvision ResNet, multi-label classification of the categories in view"),
+                       ("detector", "the navigators' detector: per-category confidence of 'visible within 1.5 m'")):
+        q = psub.add_parser(kind, help=text)
+        _world_args(q)
+        q.add_argument("--steps", type=int, default=None, help="optimisation steps (default: the profile's)")
+        q.add_argument("--batch", type=int, default=None, help="frames per step (default: the profile's)")
+        q.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate (default 1e-3)")
+        q.add_argument("--seed", type=int, default=0, help="batch-order seed")
+        q.add_argument("--out", default=None, help=f"weights file (default <data>/<world>/<profile>/pretrained/{WEIGHT_NAMES[kind]}[-tiny].pt)")
+        q.add_argument("--threads", type=int, default=None, help="torch threads (default: a start-up probe of 1 vs all cores)")
+        q.add_argument("--device", default="auto", help="auto (cuda if present, else cpu) | cpu | cuda[:N]")
+        q.set_defaults(func=cmd_pretrain, kind=kind)
+    r = psub.add_parser("report", help="reports/perception.md|json: probes, CLIP retrieval and the detector on the test scenes")
+    _world_args(r)
+    r.add_argument("--clip-weights", nargs="+", default=None, help="CLIP weights to compare (default: random-init and the pre-trained file)")
+    r.add_argument("--imagenet-weights", nargs="+", default=None, help="ImageNet weights to compare (default: random-init and the pre-trained file)")
+    r.add_argument("--detector-weights", default=None, help="learned detector file (default: <data>/<world>/<profile>/pretrained/detector.pt)")
+    r.add_argument("--out", default="reports", help="folder of perception.md and perception.json (default reports)")
+    r.set_defaults(func=cmd_report)
+
+
+def _world_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--profile", default="demo", help="world scale: tiny | demo | paper-size (default demo)")
+    p.add_argument("--world", default="synthetic", help="world folder (the corpus is always synthetic)")
+    p.add_argument("--data-root", default=None, help="data root (default $AKGVP_DATA or ./data)")
+    p.add_argument("--scale", choices=("auto", "full", "tiny"), default="auto", help="encoder size (auto: the profile's)")
+
+
+def _resolve(args):
+    from ..encoders.base import INPUT_SIZE
+    from ..paths import world_paths
+    from ..profiles import get_profile
+
+    profile = get_profile(args.profile)
+    scale = profile.encoder_scale if args.scale == "auto" else args.scale
+    base = world_paths(args.world, profile.name, args.data_root).base
+    return profile, scale, base, INPUT_SIZE[scale]
+
+
+def default_weights(base: Path, kind: str, scale: str) -> Path:
+    """``<base>/pretrained/clip-rn50-tiny.pt`` (the file ``--weights`` names in params.yaml)."""
+    suffix = "" if scale == "full" or kind == "detector" else f"-{scale}"
+    return Path(base) / "pretrained" / f"{WEIGHT_NAMES[kind]}{suffix}.pt"
+
+
+def cmd_corpus(args) -> int:
+    from tqdm import tqdm
+
+    from .corpus import build_corpus, corpus_dir, corpus_scene_names
+
+    profile, _scale, base, size = _resolve(args)
+    names = corpus_scene_names(profile.name, args.per_type)
+    with tqdm(total=len(names), desc=f"corpus ({profile.name}, {size}px)", unit="scene") as bar:
+        status = build_corpus(base, profile.name, size, args.seed, args.per_type, on_scene=lambda _n: bar.update())
+    counts = {k: sum(v == k for v in status.values()) for k in ("built", "up-to-date")}
+    print(f"corpus: {len(names)} scenes {counts} -> {corpus_dir(base, size)}", file=sys.stderr)
+    return 0
+
+
+def cmd_pretrain(args) -> int:
+    import torch
+
+    from ..errors import InputError
+    from .corpus import corpus_dir, load_corpus
+    from .loop import LoopConfig
+
+    profile, scale, base, size = _resolve(args)
+    table = STEPS.get(profile.name, FULL_STEPS) if scale == "tiny" else FULL_STEPS
+    steps = args.steps or table[args.kind]
+    batch = args.batch or (BATCH.get(profile.name, FULL_BATCH) if scale == "tiny" else FULL_BATCH)
+    if steps < 1 or batch < 2:
+        raise InputError(None, "--steps/--batch", "steps >= 1 and batch >= 2", (steps, batch))
+    device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
+    if device != "cpu":
+        print(f"pretrain: note: {device} requested; this trainer runs on the CPU", file=sys.stderr)
+    corpus = load_corpus(corpus_dir(base, size))
+    out = Path(args.out) if args.out else default_weights(base, args.kind, scale)
+    cfg = LoopConfig(steps=steps, batch=batch, lr=args.lr, seed=args.seed, threads=args.threads)
+    meta = _trainer(args.kind)(corpus, out, scale, cfg)
+    rate = steps * batch / max(meta["seconds"], 1e-9) if not meta.get("resumed_at") else float("nan")
+    print(f"pretrain {args.kind}: {out} stamp {meta['stamp']}; eval loss {meta['eval_loss_before']:.4f} -> "
+          f"{meta['eval_loss_after']:.4f}; {steps} steps x {batch} in {meta['seconds']:.1f} s ({rate:.0f} images/s)",
+          file=sys.stderr)
+    return 0
+
+
+def _trainer(kind: str):
+    if kind == "clip":
+        from .clip import train_clip
+
+        return train_clip
+    if kind == "imagenet":
+        from .imagenet import train_imagenet
+
+        return train_imagenet
+    from .detector import train_detector
+
+    return train_detector
+
+
+def cmd_report(args) -> int:
+    from ..errors import InputError
+    from ..io import atomic_write_bytes, atomic_write_json
+    from ..paths import world_paths
+    from .detector import LearnedDetector, default_detector_weights
+    from .report import build_report, render_markdown
+
+    profile, scale, base, _size = _resolve(args)
+    paths = world_paths(args.world, profile.name, args.data_root)
+    encoders = []
+    for name, kind, given in (("clip-rn50", "clip", args.clip_weights), ("imagenet-rn50", "imagenet", args.imagenet_weights)):
+        for w in given or ["random-init", str(default_weights(base, kind, scale))]:
+            encoders.append((name, w, scale))
+    det_file = Path(args.detector_weights) if args.detector_weights else default_detector_weights(base)
+    if args.detector_weights and not det_file.is_file():
+        raise InputError(det_file, "--detector-weights", "a detector file (`akgvp pretrain detector`)", "missing")
+    det = LearnedDetector(det_file, base / "detections") if det_file.is_file() else None
+    rep = build_report(paths, profile, encoders, det)
+    out = Path(args.out)
+    atomic_write_json(out / "perception.json", rep)
+    atomic_write_bytes(out / "perception.md", render_markdown(rep).encode())
+    print(f"wrote {out / 'perception.md'} and {out / 'perception.json'}", file=sys.stderr)
+    return 0

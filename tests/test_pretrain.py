@@ -1,0 +1,160 @@
+"""In-world perception (akgvp.pretrain): corpus disjointness, the three tiny pre-trainings, the
+learned detector in the observation builder, and the errors of missing / corrupt inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from akgvp.cli import main
+from akgvp.constants import CATEGORIES
+from akgvp.errors import InputError
+from akgvp.paths import world_paths
+from akgvp.pretrain.corpus import build_corpus, corpus_dir, corpus_scene_names, load_corpus
+from akgvp.pretrain.loop import LoopConfig
+from akgvp.profiles import PROFILES, get_profile
+
+CFG = dict(steps=8, batch=32, lr=2e-3, warmup=1, threads=1)
+
+
+@pytest.fixture(scope="module")
+def tiny_corpus(tmp_path_factory):
+    base = tmp_path_factory.mktemp("corpus") / "synthetic" / "tiny"
+    build_corpus(base, "tiny", 64, seed=0, per_type=1)
+    return load_corpus(corpus_dir(base, 64))
+
+
+def test_corpus_scenes_are_no_navigation_scene(tiny_corpus, tiny_world_root):
+    nav = {s for p in PROFILES.values() for s in p.all_scenes()}
+    for p in PROFILES:
+        assert not set(corpus_scene_names(p)) & nav
+    assert not set(tiny_corpus.manifest["scenes"]) & nav
+    # and no corpus scene is a navigation scene under another name: it would repeat its frames
+    # (a few close-ups of a bare wall or a television can coincide across rooms, nothing more)
+    from akgvp.scenes.world import World
+
+    world = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, get_profile("tiny").all_scenes())
+    nav_frames = {f.tobytes() for s in world.scenes for f in np.asarray(s.frames)}
+    for i, name in enumerate(tiny_corpus.manifest["scenes"]):
+        frames = tiny_corpus.frames[tiny_corpus.scene == i]
+        shared = np.mean([f.tobytes() in nav_frames for f in frames])
+        assert len(frames) > 50 and shared < 0.1, (name, shared)
+
+
+def test_corpus_labels(tiny_corpus):
+    c = tiny_corpus
+    assert c.frames.shape[1:] == (64, 64, 3) and c.frames.dtype == np.uint8
+    assert c.in_view.shape == c.near.shape == (c.n, len(CATEGORIES)) and c.boxes.shape == (c.n, len(CATEGORIES), 4)
+    boxes = c.boxes[c.in_view]
+    assert np.isfinite(boxes).all() and (boxes[:, :2] < boxes[:, 2:]).all() and boxes.min() >= 0 and boxes.max() <= 1
+    assert np.isnan(c.boxes[c.area == 0]).all()
+    assert c.in_view.sum() > c.near.sum() * 0.8  # any-distance labels: at least about as many as within 1.5 m
+    assert set(np.unique(c.room)) == {0, 1, 2, 3}
+
+
+def test_pretrain_clip_lowers_loss_and_reloads_identically(tiny_corpus, tmp_path):
+    from akgvp.encoders import create_encoder
+    from akgvp.pretrain.clip import train_clip
+
+    out = tmp_path / "clip.pt"
+    meta = train_clip(tiny_corpus, out, "tiny", LoopConfig(**CFG), progress=False)
+    assert meta["train_loss_last"] < meta["train_loss_first"]
+    a = create_encoder("clip-rn50", str(out), "tiny")
+    b = create_encoder("clip-rn50", str(out), "tiny")
+    r = create_encoder("clip-rn50", "random-init", "tiny")
+    frames = tiny_corpus.frames[:8]
+    fa, fb, fr = a.encode_images(frames), b.encode_images(frames), r.encode_images(frames)
+    assert torch.equal(fa, fb) and not torch.allclose(fa, fr)
+    assert torch.equal(a.encode_categories(), b.encode_categories())
+    assert a.weights_stamp.startswith("inworld:tiny-64px:s8:") and "openai" not in a.tag
+    assert a.tag.startswith("clip-rn50-tiny@inworld-tiny-64px-s8-")
+
+
+def test_pretrain_imagenet_loads_through_weights(tiny_corpus, tmp_path):
+    from akgvp.encoders import create_encoder
+    from akgvp.pretrain.imagenet import train_imagenet
+
+    out = tmp_path / "imagenet.pt"
+    meta = train_imagenet(tiny_corpus, out, "tiny", LoopConfig(**CFG), progress=False)
+    assert meta["train_loss_last"] < meta["train_loss_first"]
+    enc = create_encoder("imagenet-rn50", str(out), "tiny")
+    r = create_encoder("imagenet-rn50", "random-init", "tiny")
+    assert enc.weights_stamp.startswith("inworld:")
+    assert not torch.allclose(enc.encode_images(tiny_corpus.frames[:4]), r.encode_images(tiny_corpus.frames[:4]))
+
+
+@pytest.fixture(scope="module")
+def tiny_detector(tiny_corpus, tmp_path_factory):
+    from akgvp.pretrain.detector import train_detector
+
+    out = tmp_path_factory.mktemp("det") / "detector.pt"
+    meta = train_detector(tiny_corpus, out, "tiny", LoopConfig(**CFG), progress=False)
+    return out, meta
+
+
+def test_detector_output_shape_and_range(tiny_detector, tiny_world_root, tmp_path):
+    from akgvp.pretrain.detector import LearnedDetector
+    from akgvp.scenes.world import World
+
+    out, meta = tiny_detector
+    assert meta["train_loss_last"] < meta["train_loss_first"]
+    det = LearnedDetector(out, tmp_path / "cache")
+    world = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, ["FloorPlan22"])
+    scene = world.scenes[0]
+    conf = det.confidences(scene)
+    assert conf.shape == (scene.n_states, len(CATEGORIES)) and conf.dtype == np.float32
+    assert conf.min() >= 0.0 and conf.max() <= 1.0 and conf.std() > 0
+    assert ((det.thresholds > 0) & (det.thresholds < 1)).all()
+    hits = det(scene)
+    assert hits.dtype == bool and hits.shape == conf.shape
+    assert (tmp_path / "cache" / det.tag / "FloorPlan22.npy").is_file()
+    np.testing.assert_array_equal(det.confidences(scene), conf)  # the cached copy
+
+
+def test_learned_detector_fills_obs_visible(tiny_detector, tiny_world_root):
+    from akgvp.envs.vec import EnvObs
+    from akgvp.graph.observe import view_features
+    from akgvp.pretrain.detector import LearnedDetector
+    from akgvp.rl.sensors import ObservationBuilder
+    from akgvp.scenes.world import World
+
+    world = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, ["FloorPlan1", "FloorPlan22"])
+    det = LearnedDetector(tiny_detector[0])
+    hits = np.concatenate([det(s) for s in world.scenes])
+
+    class Store:
+        object_features = np.eye(len(CATEGORIES), 8, dtype=np.float32)
+        image_shape = (4, 2, 2)
+
+        def gather(self, g):
+            return np.zeros((len(g), 4, 2, 2), np.float16)
+
+    vf = view_features(world, Store.object_features, det)
+    b = ObservationBuilder(world, Store(), vf, "learned", detections=hits)
+    g = np.arange(0, world.n_states, 7)
+    n = len(g)
+    z = np.zeros(n, np.int64)
+    obs = b(EnvObs(scene=z, state=g, target=z, room_type=z, prev_action=z, episode_start=np.ones(n, bool),
+                   active=np.ones(n, bool), t=z))
+    assert torch.equal(obs.visible, torch.from_numpy(hits[g]))
+    assert torch.equal(obs.view_has_object, torch.from_numpy(hits[g].any(1)))
+    with pytest.raises(ValueError, match="detections"):
+        ObservationBuilder(world, Store(), vf, "learned")
+
+
+def test_missing_corpus_and_corrupt_checkpoint_name_the_file(tmp_path, capsys):
+    with pytest.raises(InputError, match="manifest.json"):
+        load_corpus(tmp_path / "nope")
+    rc = main(["pretrain", "clip", "--profile", "tiny", "--data-root", str(tmp_path)])
+    assert rc == 2 and "manifest.json" in capsys.readouterr().err
+    bad = tmp_path / "detector.pt"
+    bad.write_bytes(b"not a torch file")
+    from akgvp.pretrain.detector import LearnedDetector
+
+    with pytest.raises(InputError, match="detector.pt"):
+        LearnedDetector(bad)
+    rc = main(["pretrain", "report", "--profile", "tiny", "--data-root", str(tmp_path), "--detector-weights", str(bad)])
+    assert rc == 2 and "detector.pt" in capsys.readouterr().err
+    rc = main(["features", "build", "--profile", "tiny", "--data-root", str(tmp_path), "--encoder", "clip-rn50", "--weights", str(bad)])
+    assert rc == 2
