@@ -17,12 +17,11 @@ import argparse
 import sys
 
 import numpy as np
-from sklearn.linear_model import LogisticRegression
-from sklearn.metrics import roc_auc_score
 
 from akgvp.encoders.store import FeatureStore
 from akgvp.errors import InputError
 from akgvp.paths import world_paths
+from akgvp.pretrain.report import probe
 from akgvp.profiles import get_profile
 from akgvp.scenes.world import World
 
@@ -37,19 +36,6 @@ def split_arrays(store_dir, scenes_dir, names: list[str]) -> tuple[np.ndarray, n
     return x, world.category_visible
 
 
-def probe(x_tr: np.ndarray, y_tr: np.ndarray, x_te: np.ndarray, y_te: np.ndarray, min_pos: int = 20) -> list[float]:
-    """Held-out ROC-AUC per category with enough positives in both splits."""
-    mu, sd = x_tr.mean(0), x_tr.std(0) + 1e-8
-    x_tr, x_te = (x_tr - mu) / sd, (x_te - mu) / sd
-    aucs = []
-    for c in range(y_tr.shape[1]):
-        if y_tr[:, c].sum() < min_pos or y_te[:, c].sum() < min_pos // 4:
-            continue
-        m = LogisticRegression(C=0.05, max_iter=500).fit(x_tr, y_tr[:, c])
-        aucs.append(roc_auc_score(y_te[:, c], m.decision_function(x_te)))
-    return aucs
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", default="demo")
@@ -61,7 +47,7 @@ def main() -> None:
         x_tr, y_tr = split_arrays(paths.features(tag), paths.scenes, prof.scenes("train"))
         x_te, y_te = split_arrays(paths.features(tag), paths.scenes, prof.scenes("test"))
         print(f"{tag}: f_img mean {x_tr.mean():.3g}, std {x_tr.std():.3g}, per-unit std across states {x_tr.std(0).mean():.3g}")
-        aucs = probe(x_tr, y_tr, x_te, y_te)
+        aucs = list(probe(x_tr, y_tr, x_te, y_te).values())  # the perception report's probe
         print(f"{tag}: visibility probe, train scenes -> test scenes: mean ROC-AUC {np.mean(aucs):.3f} "
               f"(min {min(aucs):.3f}, {len(aucs)} categories, {len(x_tr)} / {len(x_te)} states)")
 

@@ -158,3 +158,23 @@ def test_missing_corpus_and_corrupt_checkpoint_name_the_file(tmp_path, capsys):
     assert rc == 2 and "detector.pt" in capsys.readouterr().err
     rc = main(["features", "build", "--profile", "tiny", "--data-root", str(tmp_path), "--encoder", "clip-rn50", "--weights", str(bad)])
     assert rc == 2
+
+
+def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
+    from akgvp.pretrain.detector import LearnedDetector
+    from akgvp.pretrain.report import detector_metrics, render_markdown
+    from akgvp.scenes.world import World
+
+    test = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, get_profile("tiny").scenes("test"))
+    d = detector_metrics(LearnedDetector(tiny_detector[0]), test)
+    assert d["per_category"] and 0.0 <= d["ap_mean"] <= 1.0
+    for v in d["per_category"].values():
+        assert 0 <= v["precision"] <= 1 and 0 <= v["recall"] <= 1 and v["positives"] >= 5
+    rep = {"world": "synthetic", "profile": "tiny", "test_scenes": test.names, "test_states": test.n_states,
+           "train_states": 0, "labels": "x", "detector": d,
+           "encoders": {"clip-rn50-tiny@random-init": {"weights_stamp": "random-init",
+                                                        "probe_auc": {"mean": 0.9, "min": 0.8, "n": 3, "per_category": {}},
+                                                        "retrieval_ap": {"mean": 0.1, "min": 0.0, "n": 3, "per_category": {}}}}}
+    md = render_markdown(rep)
+    assert "| `clip-rn50-tiny@random-init` | random-init | 0.900 (0.800, 3) | 0.100 (0.000, 3) |" in md
+    assert d["stamp"] in md

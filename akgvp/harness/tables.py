@@ -114,6 +114,7 @@ def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
 DETECTOR_NOTE = {
     "oracle": "ground-truth visibility (an oracle, stronger than the papers' detectors), read by every row but Random and EmbCLIP",
     "none": "none: every row sees only encoder features, the target and the previous action",
+    "learned": "learned (pre-trained in-world on the corpus, `akgvp pretrain detector`), read by every row but Random and EmbCLIP",
 }
 
 

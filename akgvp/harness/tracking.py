@@ -98,6 +98,14 @@ def provenance_tags(job: RunJob) -> dict[str, str]:
     tags.update({f"{TAG}dvc.{tag_key(p)}": h for p, h in dvc_hashes().items()})
     if cfg.encoder.weights == "random-init":
         tags[TAG + "warning"] = RANDOM_INIT_WARNING
+    if cfg.detector == "learned":
+        from ..errors import InputError
+        from ..rl.context import learned_detector
+
+        try:
+            tags[TAG + "detector_stamp"] = learned_detector(cfg).stamp
+        except InputError as e:
+            tags[TAG + "detector_stamp"] = f"unreadable: {e}"[:250]
     return tags
 
 

@@ -1,5 +1,5 @@
 # Demo-world learning check (issue 14): AKGVP-Base on in-world pre-trained CLIP features with the
-# learned detector (detector: learned), 200k env steps. Needs: akgvp corpus build / pretrain clip /
+# learned detector (detector: learned), 30k env steps (the demo budget of the main table). Needs: akgvp corpus build / pretrain clip /
 # pretrain detector --profile demo --scale tiny; akgvp features build --profile demo --scale tiny
 # --weights data/synthetic/demo/pretrained/clip-rn50-tiny.pt; akgvp graph build --profile demo
 # --scale tiny --weights data/synthetic/demo/pretrained/clip-rn50-tiny.pt --detector learned.
@@ -9,13 +9,13 @@ encoder: {name: clip-rn50, weights: data/synthetic/demo/pretrained/clip-rn50-tin
 navigator: {name: akgvp-base}
 detector: learned
 train:
-  total_steps: 200000
+  total_steps: 30000
   workers: 1
   threads: 1
   envs_per_worker: 16
   rollout: 10
   lr: 1.0e-3
-  val_every: 50000
-  checkpoint_every: 25000
+  val_every: 10000
+  checkpoint_every: 10000
 eval: {episodes: test}
 seed: 0
