@@ -17,6 +17,27 @@ stages:
       - data/${world}/${profile}/scenes
     outs:
       - data/${world}/${profile}/episodes
+  # In-world perception (akgvp/pretrain, docs/encoders.md): the corpus of scenes no navigation
+  # split uses, and the three pre-trainings on it (resumable: a killed stage continues from its
+  # <file>.resume). Their files feed `-S weights=...`, `-S imagenet_weights=...`, `-S detector=learned`.
+  corpus:
+    cmd: akgvp corpus build --profile ${profile} --world ${world} --scale ${encoder_scale}
+    params: [profile, encoder_scale]
+    outs:
+      - data/${world}/${profile}/corpus
+  pretrain:
+    foreach:
+      clip: {file: "clip-rn50${tag_suffix}.pt"}
+      imagenet: {file: "imagenet-rn50${tag_suffix}.pt"}
+      detector: {file: detector.pt}
+    do:
+      cmd: akgvp pretrain ${key} --profile ${profile} --world ${world} --scale ${encoder_scale} --out data/${world}/${profile}/pretrained/${item.file}
+      params: [encoder_scale]
+      deps:
+        - data/${world}/${profile}/corpus
+      outs:
+        - data/${world}/${profile}/pretrained/${item.file}
+        - data/${world}/${profile}/pretrained/${item.file}.stamp.json
   features-clip:
     cmd: akgvp features build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --scale ${encoder_scale}
     params: [weights, encoder_scale]
