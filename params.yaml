@@ -13,6 +13,6 @@ imagenet_weights: random-init       # ImageNet RN50: random-init | IMAGENET1K_V2
 # encoder (benchmarks/features.py); `-S encoder_scale=full -S tag_suffix=` for the paper's RN50.
 encoder_scale: tiny                 # tiny | full | auto (the profile's)
 tag_suffix: "-tiny"                 # encoder-tag suffix matching encoder_scale: "-tiny" (tiny) | "" (full)
-detector: oracle                    # detections of Baseline/HOZ/L-sTDE/AKGVP-released: oracle (ground truth) | none
+detector: oracle                    # detections of Baseline/HOZ/L-sTDE/AKGVP-released: oracle (ground truth) | none | learned (dvc stage pretrain@detector)
 zones: 8                            # M of the knowledge graphs (the tiny profile's rooms need 4)
 jobs: 2                             # runs in parallel (process pool)

@@ -73,7 +73,7 @@ def clip_retrieval(weights: str, scale: str, test_world) -> dict[str, float]:
         for scene in test_world.scenes:
             frames = np.asarray(scene.frames)
             for i in range(0, len(frames), 256):
-                img = model.encode_image(prep.preprocess(torch.from_numpy(np.ascontiguousarray(frames[i:i + 256]))), normalize=True)
+                img = model.encode_image(prep.preprocess(torch.from_numpy(np.array(frames[i:i + 256]))), normalize=True)
                 sims.append((img @ text.T).numpy())
     return per_category_ap(np.concatenate(sims), test_world.category_visible)
 
