@@ -92,7 +92,7 @@ def train_clip(corpus, out, scale: str, cfg, progress: bool = True) -> dict:
 
     def eval_loss() -> float:
         pool = val_idx if len(val_idx) >= 16 else train_idx
-        idx = loop.batch_indices(pool, cfg, 10**9)  # a fixed batch no training step draws
+        idx = loop.batch_indices(pool, cfg, loop.EVAL_STEP)
         with torch.no_grad():
             return float(batch_loss(idx, np.random.default_rng(12345), flip=False))
 

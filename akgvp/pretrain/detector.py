@@ -89,17 +89,10 @@ def train_detector(corpus, out, scale: str, cfg, progress: bool = True) -> dict:
         return bce(model(frames, None if flip is None else torch.from_numpy(flip)), target[idx])
 
     def eval_loss() -> float:
-        pool = val_idx if len(val_idx) >= 16 else train_idx
-        with torch.no_grad():
-            model.eval()
-            return float(batch_loss(loop.batch_indices(pool, cfg, 10**9), None))
+        return loop.held_out_loss(batch_loss, model, train_idx, val_idx, cfg)
 
     before = eval_loss()
-
-    def step_loss(step: int) -> Tensor:
-        idx = loop.batch_indices(train_idx, cfg, step)
-        return batch_loss(idx, np.random.default_rng([cfg.seed, step, 2]).random(len(idx)) < 0.5)
-
+    step_loss = loop.flipped_batch_loss(batch_loss, train_idx, cfg, stream=2)
     res = loop.run(out, model, cfg, step_loss, desc=f"pretrain detector ({corpus.name})", progress=progress)
     after = eval_loss()
     pool = val_idx if len(val_idx) else train_idx

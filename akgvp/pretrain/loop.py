@@ -40,6 +40,28 @@ class LoopResult:
     resumed_at: int = 0
 
 
+#: Step key of the fixed held-out batch (no training step draws it).
+EVAL_STEP = 10**9
+
+
+def held_out_loss(batch_loss: Callable, model: nn.Module, train_idx: np.ndarray, val_idx: np.ndarray,
+                  cfg: LoopConfig) -> float:
+    """``batch_loss(idx, flip=None)`` on the fixed batch of the held-out scenes (eval mode, no grad)."""
+    pool = val_idx if len(val_idx) >= 16 else train_idx
+    with torch.no_grad():
+        model.eval()
+        return float(batch_loss(batch_indices(pool, cfg, EVAL_STEP), None))
+
+
+def flipped_batch_loss(batch_loss: Callable, pool: np.ndarray, cfg: LoopConfig, stream: int) -> Callable[[int], Tensor]:
+    """The training loss of ``step``: its batch from ``pool``, half the frames flipped left-right."""
+    def step_loss(step: int) -> Tensor:
+        idx = batch_indices(pool, cfg, step)
+        return batch_loss(idx, np.random.default_rng([cfg.seed, step, stream]).random(len(idx)) < 0.5)
+
+    return step_loss
+
+
 def lr_at(step: int, cfg: LoopConfig) -> float:
     """Linear warm-up over ``warmup`` steps, then cosine to 10 % of ``lr``."""
     if step < cfg.warmup:
