@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from ..constants import ZERO_SHOT_HELD_OUT
@@ -60,16 +61,34 @@ def validation_split(cfg: RunConfig) -> str:
     return "val-seen" if cfg.train.zero_shot else "val"
 
 
+def learned_detector(cfg: RunConfig):
+    """The run's :class:`~akgvp.pretrain.detector.LearnedDetector` (``detector: learned``), else None."""
+    if cfg.detector != "learned":
+        return None
+    from ..pretrain.detector import LearnedDetector, default_detector_weights
+
+    base = run_paths(cfg).base
+    return LearnedDetector(cfg.detector_weights or default_detector_weights(base), base / "detections")
+
+
+def graph_tag(cfg: RunConfig) -> str:
+    """Folder of the run's graphs: the encoder tag, ``+det-<sha12>`` when built from the learned detector."""
+    det = learned_detector(cfg)
+    return encoder_tag(cfg) if det is None else f"{encoder_tag(cfg)}+{det.tag}"
+
+
 def open_builder(cfg: RunConfig, world: World, hidden: tuple[str, ...] = ()) -> ObservationBuilder:
     """Feature store + current-view graph features of ``world``; the ``hidden`` categories are
-    never reported by the detector nor mixed into the eq.-1 view feature."""
+    never reported by the detector (ground truth or learned) nor mixed into the eq.-1 view feature."""
     from ..encoders.store import FeatureStore
-    from ..graph.observe import masked_detector, view_features
+    from ..graph.observe import ground_truth_detector, masked_detector, view_features
 
     store = FeatureStore.open(run_paths(cfg).features(encoder_tag(cfg)), world)
-    detector = masked_detector(hidden) if hidden else None
-    return ObservationBuilder(world, store, view_features(world, store.object_features, detector), cfg.detector,
-                              frames=not cfg.encoder.frozen, hidden=hidden)
+    det = learned_detector(cfg)
+    detections = None if det is None else np.concatenate([det(s) for s in world.scenes])
+    seen = masked_detector(hidden, det or ground_truth_detector) if hidden else det
+    return ObservationBuilder(world, store, view_features(world, store.object_features, seen), cfg.detector,
+                              frames=not cfg.encoder.frozen, hidden=hidden, detections=detections)
 
 
 @dataclass
@@ -106,9 +125,12 @@ def navigator_context(cfg: RunConfig, train_world: World) -> dict:
     """The artifacts navigators may use (see the module docstring)."""
     from ..policy.priors import build_priors
 
-    priors = build_priors(train_world, hidden=held_out(cfg))
-    ctx: dict = {"train_world": train_world, "priors": priors, "zero_shot": cfg.train.zero_shot}
-    gdir = run_paths(cfg).graphs(encoder_tag(cfg))
+    ctx: dict = {"train_world": train_world, "priors": build_priors(train_world, hidden=held_out(cfg)),
+                 "zero_shot": cfg.train.zero_shot}
+    det = learned_detector(cfg)
+    if det is not None:
+        ctx["detector"] = det
+    gdir = run_paths(cfg).graphs(graph_tag(cfg))
     if cfg.train.zero_shot:
         gdir = gdir / "zeroshot"
     ctx["graphs_dir"] = gdir
