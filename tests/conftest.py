@@ -17,3 +17,17 @@ def tiny_world_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
     build_world("tiny", root, seed=0, progress=False)
     return root
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tiny_world_root):
+    """Episodes, CLIP features and graphs (M = 4: tiny rooms are small) of the tiny world, by the
+    CLIs, built once per session (tests that change them work on a copy)."""
+    from akgvp.cli import main
+
+    root = str(tiny_world_root)
+    assert main(["episodes", "build", "--profile", "tiny", "--data-root", root]) == 0
+    assert main(["features", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50", "--weights", "random-init"]) == 0
+    assert main(["graph", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50",
+                 "--weights", "random-init", "--zones", "4", "--no-figures"]) == 0
+    return root

@@ -10,9 +10,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_harness import FAKE, SPEC, SWEEP, all_runs, sweep_evaluate, sweep_train, tiny_data  # noqa: F401, F811
+from test_harness import FAKE, SPEC, all_runs, run_sweep, sweep_evaluate, sweep_train  # noqa: F401
 
-from akgvp.harness.runner import Backend, run_jobs
+from akgvp.harness.runner import run_jobs
 from akgvp.harness.tracking import EXPERIMENT_KIND, KIND_TRAINING, Tracking
 from akgvp.spec import check
 
@@ -107,14 +107,8 @@ def test_parent_per_variant_holds_mean_and_std_of_its_nested_seeds(setup):
 
 
 def test_sweep_is_a_parent_run_with_its_trials_nested(setup, tmp_path: Path):
-    from akgvp.harness.sweep import sweep
-    from akgvp.spec import load_spec
-
     _, uri, runs_root = setup
-    (tmp_path / "sweep.yaml").write_text(SPEC + SWEEP)
-    spec = load_spec(tmp_path / "sweep.yaml")
-    study = sweep(spec, tmp_path / "sweep.yaml", 3, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
-                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    study = run_sweep(setup, tmp_path, 3)
     parents = all_runs(uri, "main-sweep", parents=True)
     assert len(parents) == 1 and parents[0].data.tags["akgvp.optuna_study"] == study.study_name
     trials = all_runs(uri, "main-sweep")
@@ -186,7 +180,7 @@ def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_num
 
 
 @pytest.mark.slow
-def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_only(tiny_data, tmp_path: Path, empty_db: Path):  # noqa: F811
+def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_only(tiny_data, tmp_path: Path, empty_db: Path):
     """Random, Baseline and AKGVP (CI) of Table I, seed 0, real train/evaluate at the tiny budget:
     their evaluations on the same episodes must not be identical (the tiny profile once left every
     policy uniform, so all rows had byte-identical episodes.csv)."""

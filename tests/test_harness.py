@@ -259,17 +259,23 @@ sweep:
 """
 
 
-def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
-    import optuna
-
+def run_sweep(setup, tmp_path: Path, trials: int):
+    """The SPEC + SWEEP study with the fake backend: ``trials`` trials, an Optuna sqlite storage."""
     from akgvp.harness.sweep import sweep
     from akgvp.spec import load_spec
 
     _, uri, runs_root = setup
     (tmp_path / "sweep.yaml").write_text(SPEC + SWEEP)
     spec = load_spec(tmp_path / "sweep.yaml")
-    study = sweep(spec, tmp_path / "sweep.yaml", 6, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
-                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    return sweep(spec, tmp_path / "sweep.yaml", trials, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
+                 tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+
+
+def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
+    import optuna
+
+    _, uri, runs_root = setup
+    study = run_sweep(setup, tmp_path, 6)
     assert len(study.trials) == 6
     assert set(study.best_params) == {"train.lr", "train.rollout"}
     assert study.best_value == pytest.approx(_score_of(study.best_params["train.lr"]))
@@ -285,8 +291,7 @@ def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
             assert t.state == optuna.trial.TrialState.COMPLETE and r.info.status == "FINISHED"
             assert r.data.metrics["val_SR"] == pytest.approx(t.value) and "test_SR" not in r.data.metrics
     # the same study continues from its storage: two more trials, six kept
-    again = sweep(spec, tmp_path / "sweep.yaml", 2, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
-                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    again = run_sweep(setup, tmp_path, 2)  # the spec file is rewritten identically
     assert len(again.trials) == 8
 
 
@@ -300,19 +305,6 @@ def test_cli_sweep_without_params_is_an_input_error(setup, tmp_path: Path, capsy
 
 TINY_ROWS = {"experiments/main.yaml": "AKGVP (CI)", "experiments/zeroshot.yaml": "AKGVP (Base)",
              "ablations/pretraining.yaml": "CLIP, frozen", "ablations/components.yaml": "f_img + f_obj"}
-
-
-@pytest.fixture(scope="module")
-def tiny_data(tiny_world_root):
-    """Episodes, CLIP features and graphs (M = 4: tiny rooms are small) of the tiny world, by the CLIs."""
-    from akgvp.cli import main
-
-    root = str(tiny_world_root)
-    assert main(["episodes", "build", "--profile", "tiny", "--data-root", root]) == 0
-    assert main(["features", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50", "--weights", "random-init"]) == 0
-    assert main(["graph", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50",
-                 "--weights", "random-init", "--zones", "4", "--no-figures"]) == 0
-    return root
 
 
 @pytest.mark.slow

@@ -166,16 +166,9 @@ def test_a_variant_equal_to_a_finished_run_of_another_family_reuses_it(rig, tmp_
 
 
 @pytest.fixture(scope="module")
-def tiny_built(tiny_world_root):
-    """Episodes, CLIP features and graphs (M = 4) of the tiny world, by the CLIs."""
-    from akgvp.cli import main
-
-    root = str(tiny_world_root)
-    assert main(["episodes", "build", "--profile", "tiny", "--data-root", root]) == 0
-    assert main(["features", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50", "--weights", "random-init"]) == 0
-    assert main(["graph", "build", "--profile", "tiny", "--data-root", root, "--encoder", "clip-rn50",
-                 "--weights", "random-init", "--zones", "4", "--no-figures"]) == 0
-    return Path(root)
+def tiny_built(tiny_data):
+    """The session's tiny world with episodes, CLIP features and graphs (conftest ``tiny_data``)."""
+    return Path(tiny_data)
 
 
 def _shadow(src: Path, dst: Path, copy: tuple[str, ...]) -> Path:
