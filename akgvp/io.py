@@ -39,6 +39,17 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
         raise
 
 
+def atomic_torch_save(path: str | Path, obj: object) -> None:
+    """``torch.save(obj)`` written atomically (a killed writer leaves the old file or the new)."""
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def atomic_write_json(path: str | Path, obj: object) -> None:
     """Write ``obj`` as indented, key-sorted JSON atomically."""
     atomic_write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())

@@ -10,22 +10,15 @@ optimiser, step, RNG) lets a killed pre-training continue where it stopped.
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import torch
 
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json
+from ..io import atomic_torch_save, atomic_write_json
 
 STAMP_SUFFIX = ".stamp.json"
 RESUME_SUFFIX = ".resume"
-
-
-def _save(obj, path: Path) -> None:
-    buf = io.BytesIO()
-    torch.save(obj, buf)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def save_weights(path: str | Path, state_dict: dict, meta: dict, extra: dict | None = None) -> str:
@@ -34,7 +27,7 @@ def save_weights(path: str | Path, state_dict: dict, meta: dict, extra: dict | N
     from ..encoders.base import file_sha256
 
     path = Path(path)
-    _save({**(extra or {}), "state_dict": {k: v.detach().cpu() for k, v in state_dict.items()}, "akgvp_pretrain": meta}, path)
+    atomic_torch_save(path, {**(extra or {}), "state_dict": {k: v.detach().cpu() for k, v in state_dict.items()}, "akgvp_pretrain": meta})
     sha = file_sha256(path)
     stamp = f"inworld:{meta['corpus']}:s{meta['steps']}:{sha[:12]}"
     atomic_write_json(Path(str(path) + STAMP_SUFFIX), {**meta, "sha256": sha, "stamp": stamp})
@@ -54,7 +47,7 @@ def load_weights(path: str | Path) -> tuple[dict, dict]:
 
 
 def save_resume(path: str | Path, state: dict) -> None:
-    _save(state, Path(str(path) + RESUME_SUFFIX))
+    atomic_torch_save(Path(str(path) + RESUME_SUFFIX), state)
 
 
 def load_resume(path: str | Path) -> dict | None:

@@ -1,14 +1,13 @@
 """Atomic training checkpoints: model, optimiser, RNG states, counters, curves.
 
 A checkpoint is one ``torch.save`` file written to a temporary sibling and renamed into place
-(:func:`akgvp.io.atomic_write_bytes`), so a killed run leaves either the previous checkpoint or
+(:func:`akgvp.io.atomic_torch_save`), so a killed run leaves either the previous checkpoint or
 the new one, never half of one. Loading uses ``torch.load(weights_only=True)``: only tensors and
 plain containers, no pickled code.
 """
 
 from __future__ import annotations
 
-import io
 import random
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import numpy as np
 import torch
 
 from ..errors import InputError
-from ..io import atomic_write_bytes
+from ..io import atomic_torch_save
 
 FORMAT = "akgvp-checkpoint"
 VERSION = 1
@@ -52,9 +51,7 @@ def save_checkpoint(path: str | Path, *, model: torch.nn.Module, optimizer: torc
         "counters": dict(counters),
         "extra": extra or {},
     }
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_torch_save(path, payload)
     return Path(path)
 
 
