@@ -21,7 +21,8 @@ stages:
       - data/${world}/${profile}/episodes
   # In-world perception (akgvp/pretrain, docs/encoders.md): the corpus of scenes no navigation
   # split uses, and the three pre-trainings on it (resumable: a killed stage continues from its
-  # <file>.resume). Their files feed `-S weights=...`, `-S imagenet_weights=...`, `-S detector=learned`.
+  # <file>.resume). Their files are what `weights: inworld`, `imagenet_weights: inworld` and
+  # `detector: learned` read; the stages run whatever those params say (DVC has no optional deps).
   corpus:
     cmd: akgvp corpus build --profile ${profile} --world ${world} --scale ${encoder_scale}
     params: [profile, encoder_scale]
@@ -45,6 +46,7 @@ stages:
     params: [weights, encoder_scale]
     deps:
       - data/${world}/${profile}/scenes
+      - data/${world}/${profile}/pretrained/clip-rn50${tag_suffix}.pt
     outs:
       - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
   features-imagenet:
@@ -52,8 +54,11 @@ stages:
     params: [imagenet_weights, encoder_scale]
     deps:
       - data/${world}/${profile}/scenes
+      - data/${world}/${profile}/pretrained/imagenet-rn50${tag_suffix}.pt
     outs:
       - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
+  # Graphs from the oracle's reports (the labelled upper-bound row, `-S detector=oracle`) and from
+  # the learned detector's (`+det-learned`, every other row of the demo).
   graph-clip:
     cmd: akgvp graph build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --scale ${encoder_scale} --zones ${zones} --no-figures
     params: [zones]
@@ -61,6 +66,14 @@ stages:
       - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
     outs:
       - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}
+  graph-clip-learned:
+    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --scale ${encoder_scale} --zones ${zones} --no-figures --detector learned
+    params: [zones]
+    deps:
+      - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
+      - data/${world}/${profile}/pretrained/detector.pt
+    outs:
+      - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}+det-learned
   graph-imagenet:
     cmd: akgvp graph build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights} --scale ${encoder_scale} --zones ${zones} --no-figures
     params: [zones]
@@ -68,6 +81,36 @@ stages:
       - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
     outs:
       - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
+  graph-imagenet-learned:
+    cmd: akgvp graph build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights ${imagenet_weights} --scale ${encoder_scale} --zones ${zones} --no-figures --detector learned
+    params: [zones]
+    deps:
+      - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
+      - data/${world}/${profile}/pretrained/detector.pt
+    outs:
+      - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}+det-learned
+  # What the encoders and the detector know about the test scenes, random-init against the
+  # weights in use (docs/encoders.md: probe ROC-AUC, CLIP retrieval AP, detector AP / P / R).
+  # The random-init stores it builds are not declared outs: with `-S weights=random-init` they
+  # are features-clip's / features-imagenet's own (up to date, so not rebuilt here).
+  perception:
+    cmd: >-
+      akgvp features build --profile ${profile} --world ${world} --encoder clip-rn50 --weights random-init --scale ${encoder_scale}
+      && akgvp features build --profile ${profile} --world ${world} --encoder imagenet-rn50 --weights random-init --scale ${encoder_scale}
+      && akgvp pretrain report --profile ${profile} --world ${world} --scale ${encoder_scale}
+      --clip-weights random-init ${weights} --imagenet-weights random-init ${imagenet_weights} --out reports/${profile}
+    params: [weights, imagenet_weights, encoder_scale]
+    deps:
+      - data/${world}/${profile}/scenes
+      - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
+      - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
+      - data/${world}/${profile}/pretrained/detector.pt
+      - akgvp/pretrain/report.py
+    outs:
+      - reports/${profile}/perception.md:
+          cache: false
+      - reports/${profile}/perception.json:
+          cache: false
   # A family's stage runs its matrix and then writes its table from the same MLflow database, so
   # a stage that DVC skips (its spec, data and code unchanged) keeps its committed table: a fresh
   # clone has no mlflow.db, and a separate tables stage would write skipped families' tables empty.
@@ -92,6 +135,8 @@ stages:
         - data/${world}/${profile}/episodes
         - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}
         - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
+        - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}+det-learned
+        - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}+det-learned
         - akgvp/harness/tables.py
         - akgvp/harness/paper_tables.json
       # Reports live per profile (reports/<profile>/...), so `dvc exp run -S profile=tiny` writes

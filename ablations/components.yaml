@@ -5,7 +5,7 @@ table: IV
 title: Ablation of the components of the low-level controller's input
 world: synthetic
 profile: demo
-weights: {clip-rn50: random-init, imagenet-rn50: random-init}   # no download here; "pretrained" = openai / IMAGENET1K_V2
+weights: {clip-rn50: inworld, imagenet-rn50: inworld}   # pre-trained on the in-world corpus (akgvp pretrain); "pretrained" = openai / IMAGENET1K_V2 (no download here)
 seeds: [0, 1, 2]
 budget:
   tiny:        # the test suite: seconds

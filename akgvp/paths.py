@@ -42,6 +42,11 @@ class WorldPaths:
         return self.base / "graphs" / encoder_tag
 
     @property
+    def pretrained(self) -> Path:
+        """In-world pre-trained weights (``akgvp pretrain``): ``clip-rn50-tiny.pt``, ``detector.pt``, ..."""
+        return self.base / "pretrained"
+
+    @property
     def episodes(self) -> Path:
         return self.base / "episodes"
 

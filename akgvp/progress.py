@@ -75,10 +75,10 @@ class PlainProgress:
             self._maybe_print(force=True)
 
 
-def step_bar(total: int, initial: int = 0, desc: str = ""):
+def step_bar(total: int, initial: int = 0, desc: str = "", unit: str = "step"):
     """A tqdm bar in a terminal, else :class:`PlainProgress` (same calls)."""
     if interactive():
         from tqdm import tqdm
 
-        return tqdm(total=total, initial=initial, unit="step", desc=desc, dynamic_ncols=True, leave=False)
-    return PlainProgress(total, initial, desc)
+        return tqdm(total=total, initial=initial, unit=unit, desc=desc, dynamic_ncols=True, leave=False)
+    return PlainProgress(total, initial, desc, unit)

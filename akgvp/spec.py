@@ -366,19 +366,20 @@ def check(path: str | Path) -> tuple[ExperimentSpec, list[RunJob]]:
 
 
 def _check_weights(spec_path: Path, spec: ExperimentSpec, jobs: list[RunJob]) -> None:
-    """Every run's encoder weights are 'random-init', a known tag of the encoder or an existing file."""
-    from .encoders.base import RANDOM_INIT
+    """Every run's encoder weights are 'random-init', 'inworld' (its file is checked where the run
+    opens it: the pipeline makes it first), a known tag of the encoder or an existing file."""
+    from .encoders.base import INWORLD, RANDOM_INIT
     from .encoders.registry import ENCODERS
 
     rows = [v.name for v in spec.variants]
     for job in jobs:
         e = job.cfg.encoder
         tags = getattr(ENCODERS.get(e.name), "tags", ())
-        if e.weights == RANDOM_INIT or e.weights in tags or Path(e.weights).expanduser().is_file():
+        if e.weights in (RANDOM_INIT, INWORLD) or e.weights in tags or Path(e.weights).expanduser().is_file():
             continue
         i = rows.index(job.variant)
         field = f"variants[{i}].overrides.encoder.weights" if "weights" in spec.variants[i].overrides.get("encoder", {}) else f"weights.{e.name}"
-        raise InputError(spec_path, field, f"'{RANDOM_INIT}', 'pretrained', one of {list(tags)} or an existing weights file", e.weights)
+        raise InputError(spec_path, field, f"'{RANDOM_INIT}', '{INWORLD}', 'pretrained', one of {list(tags)} or an existing weights file", e.weights)
 
 
 def _check_other_budgets(spec_path: Path, spec: ExperimentSpec) -> None:

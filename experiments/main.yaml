@@ -4,7 +4,7 @@ table: I
 title: General navigation performance comparison
 world: synthetic
 profile: demo
-weights: {clip-rn50: random-init, imagenet-rn50: random-init}   # no download here; "pretrained" = openai / IMAGENET1K_V2
+weights: {clip-rn50: inworld, imagenet-rn50: inworld}   # pre-trained on the in-world corpus (akgvp pretrain); "pretrained" = openai / IMAGENET1K_V2 (no download here)
 seeds: [0, 1, 2]
 base: base.yaml
 budget:
@@ -63,6 +63,11 @@ variants:
   - name: AKGVP (CI)
     reference: AKGVP (CI)
     overrides: {navigator: {name: akgvp-ci, options: {done_gate: true}}}   # released action_at_scale
+  - name: AKGVP (CI), oracle detector
+    reference: null
+    diagnostic: true   # the upper bound of the row above: the same navigator reading the world's
+                       # ground-truth visibility instead of the learned detector (gate, graphs, view)
+    overrides: {navigator: {name: akgvp-ci, options: {done_gate: true}}, detector: oracle}
 # akgvp sweep: tuned on val SR, pruned on the intermediate val SR. M zones and epsilon are not
 # listed: the graph artifact is built ahead by `akgvp graph build --zones --epsilon`, not per run.
 sweep:

@@ -16,6 +16,10 @@ from akgvp.harness.runner import run_jobs
 from akgvp.harness.tracking import EXPERIMENT_KIND, KIND_TRAINING, Tracking
 from akgvp.spec import check
 
+#: The fixture's data (tiny_data): random-init features, graphs from the oracle; the specs default to
+#: in-world weights and the learned detector (the demo's), which the tiny fixture does not build.
+RANDOM_INIT_WEIGHTS = {"clip-rn50": "random-init", "imagenet-rn50": "random-init"}
+
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
@@ -193,7 +197,8 @@ def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_on
     torch.set_num_threads(1)
     rel = Path(__file__).resolve().parents[1] / "experiments" / "main.yaml"
     spec, _ = check(rel)
-    spec = with_overrides(spec, profile="tiny", seeds=[0], variants=["Random", "Baseline", "AKGVP (CI)"], data_root=tiny_data)
+    spec = with_overrides(spec, profile="tiny", seeds=[0], variants=["Random", "Baseline", "AKGVP (CI)"], data_root=tiny_data,
+                          weights=RANDOM_INIT_WEIGHTS, detector="oracle")
     jobs = expand(spec, rel)
     shutil.copy(empty_db, tmp_path / "mlflow.db")
     out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}",

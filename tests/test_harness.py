@@ -26,6 +26,10 @@ from akgvp.rl.evaluate import EvalResult
 from akgvp.rl.train import TrainResult
 from akgvp.spec import check
 
+#: The fixture's data (tiny_data): random-init features, graphs from the oracle; the specs default to
+#: in-world weights and the learned detector (the demo's), which the tiny fixture does not build.
+RANDOM_INIT_WEIGHTS = {"clip-rn50": "random-init", "imagenet-rn50": "random-init"}
+
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 HERE = Path(__file__).resolve().parent
 
@@ -322,7 +326,8 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     jobs = []
     for rel, row in TINY_ROWS.items():
         spec, _ = check(root / rel)
-        spec = with_overrides(spec, profile="tiny", seeds=[0], variants=[row], data_root=tiny_data)
+        spec = with_overrides(spec, profile="tiny", seeds=[0], variants=[row], data_root=tiny_data,
+                              weights=RANDOM_INIT_WEIGHTS, detector="oracle")
         jobs += expand(spec, root / rel)
     out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
     # Table III "CLIP, frozen" is Table I "AKGVP (CI)" (same RunConfig x seed, same data): reused, not retrained

@@ -71,6 +71,70 @@ def test_pretrain_clip_lowers_loss_and_reloads_identically(tiny_corpus, tmp_path
     assert a.tag.startswith("clip-rn50-tiny@inworld-tiny-64px-s8-")
 
 
+def test_inworld_alias_names_a_stable_folder_and_checks_its_file(tiny_corpus, tmp_path):
+    """``--weights inworld``: the file ``akgvp pretrain`` wrote for this world and profile, in a
+    folder ``<encoder>@inworld`` that does not change with the file; the stamp (sha) does."""
+    import json
+    import shutil
+
+    from akgvp.encoders import create_encoder, encoder_tag
+    from akgvp.encoders.base import pretrained_file
+    from akgvp.pretrain.clip import train_clip
+
+    pdir = tmp_path / "pretrained"
+    with pytest.raises(InputError, match="clip-rn50-tiny.pt"):
+        create_encoder("clip-rn50", "inworld", "tiny", pdir)
+    out = pretrained_file(pdir, "clip-rn50", "tiny")
+    train_clip(tiny_corpus, out, "tiny", LoopConfig(**CFG), progress=False)
+    enc = create_encoder("clip-rn50", "inworld", "tiny", pdir)
+    assert enc.tag == encoder_tag("clip-rn50", "inworld", "tiny") == "clip-rn50-tiny@inworld"
+    assert enc.weights_stamp.startswith("inworld:tiny-64px:s8:")
+    with pytest.raises(InputError, match="data folder"):
+        create_encoder("clip-rn50", "inworld", "tiny")  # no world to read it from
+    side = out.with_name(out.name + ".stamp.json")
+    meta = json.loads(side.read_text())
+    side.write_text(json.dumps({**meta, "sha256": "0" * 64}))  # the sidecar of another file
+    with pytest.raises(InputError, match="stamp.json"):
+        create_encoder("clip-rn50", "inworld", "tiny", pdir)
+    shutil.copy(out, tmp_path / "copy.pt")  # an explicit file keeps its own stamped folder
+    assert create_encoder("clip-rn50", str(tmp_path / "copy.pt"), "tiny").tag.startswith("clip-rn50-tiny@file-")
+
+
+def test_stable_folders_refuse_stale_contents(tiny_corpus, tiny_detector, tmp_path):
+    """A store in ``@inworld`` built from an older in-world file, or graphs in ``+det-learned``
+    from another detector (or other features), are refused by the run, naming the manifest."""
+    import json
+    from types import SimpleNamespace
+
+    from akgvp.encoders.base import pretrained_file
+    from akgvp.pretrain.clip import train_clip
+    from akgvp.pretrain.detector import LearnedDetector
+    from akgvp.rl.config import RunConfig
+    from akgvp.rl.context import check_artifact_stamps, graph_tag, run_paths
+
+    cfg = RunConfig.model_validate({"profile": "tiny", "data_root": str(tmp_path), "detector": "learned",
+                                    "encoder": {"name": "clip-rn50", "weights": "inworld"}})
+    assert graph_tag(cfg) == "clip-rn50-tiny@inworld+det-learned"
+    paths = run_paths(cfg)
+    out = pretrained_file(paths.pretrained, "clip-rn50", "tiny")
+    train_clip(tiny_corpus, out, "tiny", LoopConfig(**CFG), progress=False)
+    stamp = json.loads(out.with_name(out.name + ".stamp.json").read_text())["stamp"]
+    det = LearnedDetector(tiny_detector[0])
+    gdir = paths.graphs(graph_tag(cfg))
+    (gdir / "continuous").mkdir(parents=True)
+    manifest = gdir / "continuous" / "manifest.json"
+    manifest.write_text(json.dumps({"weights_stamp": stamp, "detector": det.stamp}))
+    check_artifact_stamps(cfg, SimpleNamespace(weights_stamp=stamp, path=tmp_path), gdir, det)  # all current
+    with pytest.raises(InputError, match="weights_stamp"):
+        check_artifact_stamps(cfg, SimpleNamespace(weights_stamp="inworld:older", path=tmp_path), gdir, det)
+    manifest.write_text(json.dumps({"weights_stamp": stamp, "detector": "learned detector x, 1 steps, sha 000000000000"}))
+    with pytest.raises(InputError, match="manifest.json"):
+        check_artifact_stamps(cfg, SimpleNamespace(weights_stamp=stamp, path=tmp_path), gdir, det)
+    manifest.write_text(json.dumps({"weights_stamp": "random-init", "detector": det.stamp}))
+    with pytest.raises(InputError, match="weights_stamp"):
+        check_artifact_stamps(cfg, SimpleNamespace(weights_stamp=stamp, path=tmp_path), gdir, det)
+
+
 def test_pretrain_imagenet_loads_through_weights(tiny_corpus, tmp_path):
     from akgvp.encoders import create_encoder
     from akgvp.pretrain.imagenet import train_imagenet
@@ -108,8 +172,14 @@ def test_detector_output_shape_and_range(tiny_detector, tiny_world_root, tmp_pat
     assert ((det.thresholds > 0) & (det.thresholds < 1)).all()
     hits = det(scene)
     assert hits.dtype == bool and hits.shape == conf.shape
-    assert (tmp_path / "cache" / det.tag / "FloorPlan22.npy").is_file()
+    cached = tmp_path / "cache" / det.tag / f"FloorPlan22-{scene.digest[:12]}.npy"
+    assert cached.is_file()
     np.testing.assert_array_equal(det.confidences(scene), conf)  # the cached copy
+    # the cache is keyed by the scene's digest: a rebuilt scene of the same name is not served stale rows
+    np.save(cached, np.zeros_like(conf, np.float16))
+    assert not det.confidences(scene).any()
+    scene.digest = "f" * 64
+    np.testing.assert_array_equal(det.confidences(scene), conf)
 
 
 def test_learned_detector_fills_obs_visible(tiny_detector, tiny_world_root):
@@ -160,6 +230,19 @@ def test_missing_corpus_and_corrupt_checkpoint_name_the_file(tmp_path, capsys):
     assert rc == 2
 
 
+def test_in_view_labels_rerender_the_navigation_scenes(tiny_world_root):
+    from akgvp.pretrain.report import in_view_labels
+    from akgvp.scenes.world import World
+
+    test = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, get_profile("tiny").scenes("test"))
+    shown = in_view_labels(test, get_profile("tiny"))
+    near = np.asarray(test.category_visible, bool)
+    assert shown.shape == near.shape and shown.sum() > near.sum()  # any distance: more than within 1.5 m
+    test.scenes[0].seed = 7  # another generator seed does not re-render this layout
+    with pytest.raises(InputError, match="seed"):
+        in_view_labels(test, get_profile("tiny"))
+
+
 def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
     from akgvp.pretrain.detector import LearnedDetector
     from akgvp.pretrain.report import detector_metrics, render_markdown
@@ -171,7 +254,7 @@ def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
     for v in d["per_category"].values():
         assert 0 <= v["precision"] <= 1 and 0 <= v["recall"] <= 1 and v["positives"] >= 5
     rep = {"world": "synthetic", "profile": "tiny", "test_scenes": test.names, "test_states": test.n_states,
-           "train_states": 0, "labels": "x", "detector": d,
+           "train_states": 0, "labels": {"probe_auc": "p", "retrieval_ap": "r", "detector": "d"}, "detector": d,
            "encoders": {"clip-rn50-tiny@random-init": {"weights_stamp": "random-init",
                                                         "probe_auc": {"mean": 0.9, "min": 0.8, "n": 3, "per_category": {}},
                                                         "retrieval_ap": {"mean": 0.1, "min": 0.0, "n": 3, "per_category": {}}}}}

@@ -89,7 +89,10 @@ def test_table_cells_from_runs(logged):
     assert rows.loc["EmbCLIP", "SR paper"] == ""  # no published number
     assert rows.loc["VTNet (paper only)", "SR paper"] == "70.10 ± 1.00"
     assert rows.loc["VTNet (paper only)", "SR ours"] == ""
-    assert t.provenance["runs"] == "4 finished of 27 expected"  # the demo-profile run is not ours
+    assert t.provenance["runs"] == "4 finished of 30 expected"  # the demo-profile run is not ours
+    # the header names the detector most rows read, and the upper-bound row that reads the oracle
+    assert t.provenance["detector"].startswith("learned (pre-trained in-world")
+    assert t.provenance["detector"].endswith("; the oracle (ground truth) in 'AKGVP (CI), oracle detector'")
     walker = rows.loc["Random walk + Done gate [diagnostic, ours]"]  # labelled as ours, no reference
     assert walker["SR paper"] == "" and "Random walk + Done gate" in t.provenance["diagnostics"]
     assert "RANDOM-INIT" in t.provenance["weights"] and t.provenance["profile"] == "tiny"

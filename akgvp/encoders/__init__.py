@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import importlib
 
-__all__ = ["ENCODERS", "RANDOM_INIT", "Encoder", "create_encoder", "encoder_names", "encoder_tag"]
+__all__ = ["ENCODERS", "INWORLD", "RANDOM_INIT", "Encoder", "create_encoder", "encoder_names", "encoder_tag"]
 
 
 def __getattr__(name: str):

@@ -14,6 +14,7 @@ import contextlib
 import hashlib
 from collections.abc import Iterator
 from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
@@ -25,6 +26,10 @@ from torch import Tensor, nn
 from ..errors import InputError
 
 RANDOM_INIT = "random-init"
+#: The in-world pre-trained weights of the world and profile at hand (``akgvp pretrain clip|imagenet``
+#: writes them to :func:`pretrained_file`); their store / graph folders are ``<encoder>@inworld``,
+#: a name that does not change when the file is retrained (the manifests record its stamp and sha).
+INWORLD = "inworld"
 #: Seed of random initialisation: "random-init" always means these same weights.
 INIT_SEED = 0
 SCALES = ("full", "tiny")
@@ -41,22 +46,70 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def resolve_weights(weights: str, tags: tuple[str, ...], how_to: str) -> tuple[str, str]:
-    """Classify ``weights`` as ``("random-init" | "tag" | "file", stamp)``.
+@dataclass(frozen=True)
+class WeightsSource:
+    """Where an encoder's weights come from.
 
-    The stamp is ``"random-init"``, the tag itself, ``"inworld:<corpus>:s<steps>:<sha12>"`` for a
-    file that ``akgvp pretrain`` wrote (its sidecar names the file's sha256), or ``"file:<sha256[:12]>"``. A name that is
-    neither a known tag nor an existing file is an :class:`InputError` that says ``how_to``.
+    ``kind``: "random-init" | "tag" | "file"; ``stamp``: what every artifact records
+    (``random-init``, the tag, ``inworld:<corpus>:s<steps>:<sha12>`` or ``file:<sha12>``);
+    ``location``: the tag or the file to load; ``folder``: the stamp that names store and graph
+    folders (``inworld`` for the alias, else ``stamp``).
+    """
+
+    kind: str
+    stamp: str
+    location: str
+    folder: str
+
+
+def pretrained_file(pretrained_dir: str | Path, name: str, scale: str) -> Path:
+    """``<pretrained_dir>/clip-rn50-tiny.pt``: the file ``akgvp pretrain`` writes for encoder ``name``."""
+    suffix = "" if scale == "full" else f"-{scale}"
+    return Path(pretrained_dir) / f"{name}{suffix}.pt"
+
+
+def resolve_weights(weights: str, tags: tuple[str, ...], how_to: str, inworld_file: Path | None = None) -> WeightsSource:
+    """Classify ``weights``: ``"random-init"``, a known tag, ``"inworld"`` (the file
+    ``inworld_file``, which must carry the stamp sidecar ``akgvp pretrain`` writes) or a file
+    (stamped ``inworld:...`` from its sidecar, else ``file:<sha12>``). Anything else is an
+    :class:`InputError` that says ``how_to``.
     """
     if weights == RANDOM_INIT:
-        return "random-init", RANDOM_INIT
+        return WeightsSource("random-init", RANDOM_INIT, RANDOM_INIT, RANDOM_INIT)
     if weights in tags:
-        return "tag", weights
+        return WeightsSource("tag", weights, weights, weights)
+    if weights == INWORLD:
+        return _inworld_source(inworld_file)
     path = Path(weights).expanduser()
     if path.is_file():
         sha = file_sha256(path)
-        return "file", _inworld_stamp(path, sha) or f"file:{sha[:12]}"
-    raise InputError(path, "weights", f"'{RANDOM_INIT}', one of {list(tags)} or an existing weights file ({how_to})", "missing")
+        stamp = _inworld_stamp(path, sha) or f"file:{sha[:12]}"
+        return WeightsSource("file", stamp, str(path), stamp)
+    raise InputError(path, "weights", f"'{RANDOM_INIT}', '{INWORLD}', one of {list(tags)} or an existing weights file ({how_to})", "missing")
+
+
+def _inworld_source(file: Path | None) -> WeightsSource:
+    if file is None:
+        raise InputError(None, "weights", f"'{INWORLD}' only where the world's data folder is known (features, graph, run)", INWORLD)
+    how = "run `akgvp pretrain clip|imagenet` for this world and profile (dvc stage pretrain@clip|imagenet)"
+    if not file.is_file():
+        raise InputError(file, "weights", f"the in-world pre-trained weights ({how})", "missing")
+    stamp = _inworld_stamp(file, file_sha256(file))
+    if stamp is None:
+        raise InputError(Path(str(file) + ".stamp.json"), "sha256", f"the stamp sidecar of {file.name} naming its sha256 ({how})",
+                         "missing or another file's")
+    return WeightsSource("file", stamp, str(file), INWORLD)
+
+
+def load_error(e: Exception) -> str:
+    """A weights-loading exception in one line, without torch's advice to set weights_only=False
+    (foreign files are never unpickled here)."""
+    text = f"{type(e).__name__}: {e}"
+    for cut in ("Weights only load failed", "(1) In PyTorch 2.6", "\n"):
+        if cut in text[1:]:
+            text = text[: text.index(cut, 1)].rstrip(" .:") + (" (not a plain tensor state dict)" if cut != "\n" else "")
+            break
+    return text[:300]
 
 
 def _inworld_stamp(path: Path, sha: str) -> str | None:
@@ -138,19 +191,20 @@ class Encoder(abc.ABC):
     #: Weight tags of the full scale besides a file path and ``random-init`` (tiny has none).
     tags: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, trunk: ImageTrunk, scale: str, weights_stamp: str, object_dim: int):
+    def __init__(self, trunk: ImageTrunk, scale: str, source: WeightsSource, object_dim: int):
         self.trunk = trunk.eval()
         for p in self.trunk.parameters():
             p.requires_grad_(False)
         self.scale = scale
-        self.weights_stamp = weights_stamp
+        self.weights_stamp = source.stamp
+        self.weights_folder = source.folder
         self.object_dim = object_dim
         self._image_shape: tuple[int, int, int] | None = None
 
     @property
     def tag(self) -> str:
-        """Store folder name, e.g. ``clip-rn50@random-init``, ``clip-rn50-tiny@file-3f2a9c0d1e4b``."""
-        return format_tag(self.name, self.scale, self.weights_stamp)
+        """Store folder name, e.g. ``clip-rn50@random-init``, ``clip-rn50-tiny@inworld``, ``clip-rn50@file-3f2a9c0d1e4b``."""
+        return format_tag(self.name, self.scale, self.weights_folder)
 
     @property
     def is_random_init(self) -> bool:

@@ -35,7 +35,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", default="synthetic", help="world folder: synthetic | thor | savn (default synthetic)")
     p.add_argument("--data-root", default=None, help="data root (default $AKGVP_DATA or ./data)")
     p.add_argument("--encoder", default="clip-rn50", help="clip-rn50 | imagenet-rn50 (default clip-rn50)")
-    p.add_argument("--weights", required=True, help="openai | IMAGENET1K_V2 | a local weights file | random-init (explicit only)")
+    p.add_argument("--weights", required=True, help="inworld (`akgvp pretrain`'s file of this world and profile) | openai | IMAGENET1K_V2 | a local weights file | random-init (explicit only)")
     p.add_argument("--scale", choices=("auto", "full", "tiny"), default="auto", help="encoder size (auto: the profile's)")
 
 
@@ -49,7 +49,7 @@ def _open(args):
     paths = world_paths(args.world, profile.name, args.data_root)
     world = World.open(paths.scenes, profile.all_scenes())
     scale = profile.encoder_scale if args.scale == "auto" else args.scale
-    encoder = create_encoder(args.encoder, args.weights, scale)
+    encoder = create_encoder(args.encoder, args.weights, scale, paths.pretrained)
     if encoder.is_random_init:
         print(f"WARNING: RANDOM-INIT weights for {encoder.tag}: the features carry no pretraining; "
               "every artifact downstream is stamped 'random-init'.", file=sys.stderr)

@@ -29,7 +29,15 @@ from torch import Tensor, nn
 
 from ..constants import CATEGORIES
 from ..errors import InputError
-from .base import Encoder, ImageTrunk, resolve_weights, seeded_init
+from .base import (
+    Encoder,
+    ImageTrunk,
+    WeightsSource,
+    load_error,
+    pretrained_file,
+    resolve_weights,
+    seeded_init,
+)
 
 MODEL_NAMES = {"full": "RN50-quickgelu", "tiny": "RN50-akgvp-tiny"}
 PROMPT = "a photo of a {}."
@@ -53,20 +61,20 @@ def _register_tiny_config() -> None:
     open_clip.add_model_config(Path(__file__).parent / "model_configs" / "RN50-akgvp-tiny.json")
 
 
-def _create_model(scale: str, kind: str, weights: str) -> nn.Module:
-    """open_clip model for ``weights`` (random-init seeded, a tag, or a local checkpoint)."""
+def _create_model(scale: str, source: WeightsSource) -> nn.Module:
+    """open_clip model for ``source`` (random-init seeded, a tag, or a local checkpoint)."""
     import open_clip
 
     _register_tiny_config()
     name = MODEL_NAMES[scale]
-    if kind == "random-init":
+    if source.kind == "random-init":
         with seeded_init():
             return open_clip.create_model(name, pretrained=None)
     try:
-        return open_clip.create_model(name, pretrained=weights if kind == "tag" else str(Path(weights).expanduser()))
+        return open_clip.create_model(name, pretrained=source.location)
     except Exception as e:  # any failure to fetch or read weights is a user-facing input problem
-        where = None if kind == "tag" else weights
-        raise InputError(where, "weights", f"loadable {name} weights '{weights}' ({HOW_TO})", f"{type(e).__name__}: {e}"[:300]) from None
+        where = None if source.kind == "tag" else source.location
+        raise InputError(where, "weights", f"loadable {name} weights '{source.location}' ({HOW_TO})", load_error(e)) from None
 
 
 class ClipRN50Encoder(Encoder):
@@ -75,15 +83,16 @@ class ClipRN50Encoder(Encoder):
     name = "clip-rn50"
     tags = ("openai",)
 
-    def __init__(self, weights: str, scale: str = "full"):
-        kind, stamp = resolve_weights(weights, self.tags if scale == "full" else (), HOW_TO)
+    def __init__(self, weights: str, scale: str = "full", pretrained_dir: Path | None = None):
+        inworld = None if pretrained_dir is None else pretrained_file(pretrained_dir, self.name, scale)
+        source = resolve_weights(weights, self.tags if scale == "full" else (), HOW_TO, inworld)
         import open_clip
 
-        model = _create_model(scale, kind, weights).eval()
+        model = _create_model(scale, source).eval()
         v = model.visual
         body = nn.Sequential(OrderedDict([(n, getattr(v, n)) for n in (*_STEM, "layer1", "layer2", "layer3", "layer4")]))
         trunk = ImageTrunk(body, v.image_size[0], open_clip.OPENAI_DATASET_MEAN, open_clip.OPENAI_DATASET_STD)
-        super().__init__(trunk, scale, stamp, object_dim=model.text_projection.shape[1])
+        super().__init__(trunk, scale, source, object_dim=model.text_projection.shape[1])
         model.visual = nn.Identity()  # the text tower is all that is left to use
         self.text_model = model.requires_grad_(False)
 

@@ -21,7 +21,16 @@ from torch import Tensor, nn
 
 from ..constants import CATEGORIES, CATEGORY_INDEX
 from ..errors import InputError
-from .base import INPUT_SIZE, Encoder, ImageTrunk, resolve_weights, seeded_init
+from .base import (
+    INPUT_SIZE,
+    Encoder,
+    ImageTrunk,
+    WeightsSource,
+    load_error,
+    pretrained_file,
+    resolve_weights,
+    seeded_init,
+)
 
 MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
@@ -39,24 +48,25 @@ def _architecture(scale: str) -> nn.Module:
     return resnet50(weights=None) if scale == "full" else ResNet(Bottleneck, [1, 1, 1, 1], width_per_group=16)
 
 
-def _load(scale: str, kind: str, weights: str) -> nn.Module:
-    """The ResNet with ``weights`` loaded (random-init is seeded)."""
+def _load(scale: str, source: WeightsSource) -> nn.Module:
+    """The ResNet with ``source``'s weights loaded (random-init is seeded)."""
     with seeded_init():
         model = _architecture(scale)
-    if kind == "random-init":
+    if source.kind == "random-init":
         return model
+    weights = source.location
     try:
-        if kind == "tag":
+        if source.kind == "tag":
             from torchvision.models import ResNet50_Weights
 
             state = ResNet50_Weights[weights].get_state_dict(progress=False)
         else:
-            state = torch.load(Path(weights).expanduser(), map_location="cpu", weights_only=True)
+            state = torch.load(Path(weights), map_location="cpu", weights_only=True)
             state = state.get("state_dict", state) if isinstance(state, dict) else state
         model.load_state_dict(state)
     except Exception as e:  # any failure to fetch or read weights is a user-facing input problem
-        where = None if kind == "tag" else weights
-        raise InputError(where, "weights", f"loadable ResNet-50 weights '{weights}' ({HOW_TO})", f"{type(e).__name__}: {e}"[:300]) from None
+        where = None if source.kind == "tag" else weights
+        raise InputError(where, "weights", f"loadable ResNet-50 weights '{weights}' ({HOW_TO})", load_error(e)) from None
     return model
 
 
@@ -66,12 +76,13 @@ class ImageNetRN50Encoder(Encoder):
     name = "imagenet-rn50"
     tags = ("IMAGENET1K_V1", "IMAGENET1K_V2")
 
-    def __init__(self, weights: str, scale: str = "full"):
-        kind, stamp = resolve_weights(weights, self.tags if scale == "full" else (), HOW_TO)
-        model = _load(scale, kind, weights).eval()
+    def __init__(self, weights: str, scale: str = "full", pretrained_dir: Path | None = None):
+        inworld = None if pretrained_dir is None else pretrained_file(pretrained_dir, self.name, scale)
+        source = resolve_weights(weights, self.tags if scale == "full" else (), HOW_TO, inworld)
+        model = _load(scale, source).eval()
         names = ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3", "layer4")
         body = nn.Sequential(OrderedDict([(n, getattr(model, n)) for n in names]))
-        super().__init__(ImageTrunk(body, INPUT_SIZE[scale], MEAN, STD), scale, stamp, object_dim=len(CATEGORIES))
+        super().__init__(ImageTrunk(body, INPUT_SIZE[scale], MEAN, STD), scale, source, object_dim=len(CATEGORIES))
 
     def encode_categories(self, names: list[str] | tuple[str, ...] = CATEGORIES) -> Tensor:
         """``(n, 22)`` float32 one-hot rows in :data:`~akgvp.constants.CATEGORIES` order."""

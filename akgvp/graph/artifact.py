@@ -45,6 +45,12 @@ class KnowledgeGraph:
         return int(self.nodes.shape[1])
 
 
+#: Suffix of the graph folders built from the learned detector's reports (``akgvp graph build
+#: --detector learned``): ``graphs/clip-rn50-tiny@inworld+det-learned``. The folder name stays
+#: when the detector is retrained; the manifests name the detector file's stamp (its sha).
+LEARNED_GRAPHS = "+det-learned"
+
+
 def _npz_bytes(kg: KnowledgeGraph) -> bytes:
     buf = io.BytesIO()
     np.savez(buf, nodes=np.asarray(kg.nodes, dtype=np.float32), edges=np.asarray(kg.edges, dtype=np.float32))

@@ -41,7 +41,7 @@ def register(sub) -> None:
     b.add_argument("--world", default="synthetic", help="world folder: synthetic | thor | savn")
     b.add_argument("--data-root", default=None, help="data root (default $AKGVP_DATA or ./data)")
     b.add_argument("--encoder", default="clip-rn50", help="encoder whose object features are used")
-    b.add_argument("--weights", default="random-init", help="encoder weights tag")
+    b.add_argument("--weights", default="random-init", help="encoder weights: the --weights its feature store was built with (inworld | random-init | a tag | a file)")
     b.add_argument("--scale", default="auto", choices=("auto", "full", "tiny"), help="encoder scale (auto: the profile's)")
     b.add_argument("--zones", default="auto", help="M, K-means zones per room (auto: the profile's; HOZ's 8, tiny 4)")
     b.add_argument("--epsilon", type=float, default=0.5, help="eq. 3 Manhattan threshold in metres")
@@ -55,7 +55,7 @@ def register(sub) -> None:
     b.set_defaults(func=run_build)
 
 
-def _object_features(store_dir: Path, encoder: str, weights: str, scale: str) -> tuple[np.ndarray, str]:
+def _object_features(store_dir: Path, encoder: str, weights: str, scale: str, pretrained_dir: Path) -> tuple[np.ndarray, str]:
     """``(22, D)`` object features and the weights stamp: the feature store's ``objects.npy``
     (written by ``akgvp features build``), else the encoder's text features computed here."""
     file = store_dir / "objects.npy"
@@ -77,7 +77,7 @@ def _object_features(store_dir: Path, encoder: str, weights: str, scale: str) ->
 
     from ..encoders import create_encoder
 
-    model = create_encoder(encoder, weights, scale=scale)
+    model = create_encoder(encoder, weights, scale, pretrained_dir)
     with torch.no_grad():
         feats = model.encode_categories(list(CATEGORIES))
     return np.asarray(feats.float().cpu().numpy(), dtype=np.float32), str(model.weights_stamp)
@@ -124,7 +124,7 @@ def run_build(args) -> int:
     from rich.progress import Progress
 
     from ..scenes.world import World
-    from .artifact import save_graphs
+    from .artifact import LEARNED_GRAPHS, save_graphs
     from .build import build_graphs
     from .observe import ground_truth_detector, masked_detector
 
@@ -136,13 +136,13 @@ def run_build(args) -> int:
     from ..encoders import encoder_tag
 
     tag = encoder_tag(args.encoder, args.weights, scale)
-    obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, scale)
+    obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, scale, paths.pretrained)
     base_det, det_tag = None, ""
     if args.detector == "learned":
         from ..pretrain.detector import LearnedDetector, default_detector_weights
 
         base_det = LearnedDetector(args.detector_weights or default_detector_weights(paths.base), paths.base / "detections")
-        det_tag = f"+{base_det.tag}"
+        det_tag = LEARNED_GRAPHS
     out = Path(args.out) if args.out else paths.graphs(tag + det_tag)
     fig_dir = Path(args.figures) if args.figures else Path("reports") / "graph" / f"{args.world}-{profile.name}" / tag
     common = {"encoder": tag, "weights_stamp": stamp, "world": args.world, "profile": profile.name,

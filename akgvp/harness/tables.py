@@ -184,7 +184,7 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
         "weights": weights + (f"  ** {RANDOM_INIT_WARNING} **" if "random-init" in weights else ""),
         "budget": " / ".join(f"{b:,}" for b in budgets) + " training env steps per run (per row in 'Steps')",
         "encoder": ", ".join(sorted({f"{j.cfg.encoder.name} ({j.cfg.encoder.resolved_scale(j.cfg.profile)} scale)" for j in jobs})),
-        "detector": ", ".join(sorted({DETECTOR_NOTE[j.cfg.detector] for j in jobs})),
+        "detector": detector_line(jobs),
         "seeds": ", ".join(str(s) for s in spec.seeds), "commit": _distinct(runs, "git_commit"),
         "runs": f"{len(runs)} finished of {len(jobs)} expected" + _reused(runs),
         "compute": _environment(runs),
@@ -195,8 +195,23 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
     diag = [v.name for v in spec.variants if v.diagnostic]
     if diag:
         prov["diagnostics"] = (f"rows marked{DIAGNOSTIC_MARK} are ours, not rows of the paper ({', '.join(diag)}): "
-                               "they show what the shared Done gate / detector give by themselves")
+                               "they show what the shared Done gate and detector give by themselves, or bound a row from above")
     return prov
+
+
+def detector_line(jobs: list[RunJob]) -> str:
+    """The header's detector: the one most rows read, and each row that reads another by name."""
+    from collections import Counter
+
+    rows: dict[str, set[str]] = {}
+    for j in jobs:
+        rows.setdefault(j.cfg.detector, set()).add(j.variant)
+    if not rows:
+        return "–"
+    main = Counter({d: len(v) for d, v in rows.items()}).most_common(1)[0][0]
+    short = {"oracle": "the oracle (ground truth)", "none": "no detector", "learned": "the learned detector"}
+    others = [f"{short[d]} in {', '.join(repr(r) for r in sorted(v))}" for d, v in sorted(rows.items()) if d != main]
+    return DETECTOR_NOTE[main] + "".join(f"; {o}" for o in others)
 
 
 def build(spec: ExperimentSpec, jobs: list[RunJob], uri: str) -> Table:

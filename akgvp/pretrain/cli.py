@@ -38,12 +38,12 @@ def register(sub) -> None:
         q.add_argument("--threads", type=int, default=None, help="torch threads (default: a start-up probe of 1 vs all cores)")
         q.add_argument("--device", default="auto", help="auto (cuda if present, else cpu) | cpu | cuda[:N]")
         q.set_defaults(func=cmd_pretrain, kind=kind)
-    r = psub.add_parser("report", help="reports/perception.md|json: probes, CLIP retrieval and the detector on the test scenes")
+    r = psub.add_parser("report", help="reports/<profile>/perception.md|json: probes, CLIP retrieval and the detector on the test scenes")
     _world_args(r)
-    r.add_argument("--clip-weights", nargs="+", default=None, help="CLIP weights to compare (default: random-init and the pre-trained file)")
-    r.add_argument("--imagenet-weights", nargs="+", default=None, help="ImageNet weights to compare (default: random-init and the pre-trained file)")
+    r.add_argument("--clip-weights", nargs="+", default=["random-init", "inworld"], help="CLIP weights to compare, each with its feature store built (default: random-init inworld)")
+    r.add_argument("--imagenet-weights", nargs="+", default=["random-init", "inworld"], help="ImageNet weights to compare (default: random-init inworld)")
     r.add_argument("--detector-weights", default=None, help="learned detector file (default: <data>/<world>/<profile>/pretrained/detector.pt)")
-    r.add_argument("--out", default="reports", help="folder of perception.md and perception.json (default reports)")
+    r.add_argument("--out", default=None, help="folder of perception.md and perception.json (default reports/<profile>)")
     r.set_defaults(func=cmd_report)
 
 
@@ -66,20 +66,26 @@ def _resolve(args):
 
 
 def default_weights(base: Path, kind: str, scale: str) -> Path:
-    """``<base>/pretrained/clip-rn50-tiny.pt`` (the file ``--weights`` names in params.yaml)."""
-    suffix = "" if scale == "full" or kind == "detector" else f"-{scale}"
-    return Path(base) / "pretrained" / f"{WEIGHT_NAMES[kind]}{suffix}.pt"
+    """``<base>/pretrained/clip-rn50-tiny.pt``: the file that ``--weights inworld`` reads;
+    ``detector.pt`` for the detector (one per world and profile)."""
+    from ..encoders.base import pretrained_file
+
+    if kind == "detector":
+        return Path(base) / "pretrained" / "detector.pt"
+    return pretrained_file(Path(base) / "pretrained", WEIGHT_NAMES[kind], scale)
 
 
 def cmd_corpus(args) -> int:
-    from tqdm import tqdm
-
+    from ..progress import step_bar
     from .corpus import build_corpus, corpus_dir, corpus_scene_names
 
     profile, _scale, base, size = _resolve(args)
     names = corpus_scene_names(profile.name, args.per_type)
-    with tqdm(total=len(names), desc=f"corpus ({profile.name}, {size}px)", unit="scene") as bar:
+    bar = step_bar(len(names), 0, f"corpus ({profile.name}, {size}px)", unit="scene")
+    try:
         status = build_corpus(base, profile.name, size, args.seed, args.per_type, on_scene=lambda _n: bar.update())
+    finally:
+        bar.close()
     counts = {k: sum(v == k for v in status.values()) for k in ("built", "up-to-date")}
     print(f"corpus: {len(names)} scenes {counts} -> {corpus_dir(base, size)}", file=sys.stderr)
     return 0
@@ -135,16 +141,14 @@ def cmd_report(args) -> int:
 
     profile, scale, base, _size = _resolve(args)
     paths = world_paths(args.world, profile.name, args.data_root)
-    encoders = []
-    for name, kind, given in (("clip-rn50", "clip", args.clip_weights), ("imagenet-rn50", "imagenet", args.imagenet_weights)):
-        for w in given or ["random-init", str(default_weights(base, kind, scale))]:
-            encoders.append((name, w, scale))
+    encoders = [(name, w, scale) for name, given in (("clip-rn50", args.clip_weights), ("imagenet-rn50", args.imagenet_weights))
+                for w in given]
     det_file = Path(args.detector_weights) if args.detector_weights else default_detector_weights(base)
     if args.detector_weights and not det_file.is_file():
         raise InputError(det_file, "--detector-weights", "a detector file (`akgvp pretrain detector`)", "missing")
     det = LearnedDetector(det_file, base / "detections") if det_file.is_file() else None
     rep = build_report(paths, profile, encoders, det)
-    out = Path(args.out)
+    out = Path(args.out) if args.out else Path("reports") / profile.name
     atomic_write_json(out / "perception.json", rep)
     atomic_write_bytes(out / "perception.md", render_markdown(rep).encode())
     print(f"wrote {out / 'perception.md'} and {out / 'perception.json'}", file=sys.stderr)

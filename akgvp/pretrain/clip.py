@@ -57,11 +57,11 @@ class ClipPretraining:
     def __init__(self, scale: str):
         import open_clip
 
-        from ..encoders.base import ImageTrunk
+        from ..encoders.base import RANDOM_INIT, ImageTrunk, resolve_weights
         from ..encoders.clip import MODEL_NAMES, _create_model
 
         self.scale, self.model_name = scale, MODEL_NAMES[scale]
-        self.model = _create_model(scale, "random-init", "random-init")
+        self.model = _create_model(scale, resolve_weights(RANDOM_INIT, (), ""))
         size = self.model.visual.image_size[0]
         self.prep = ImageTrunk(torch.nn.Identity(), size, open_clip.OPENAI_DATASET_MEAN, open_clip.OPENAI_DATASET_STD)
         self.loss = open_clip.loss.ClipLoss()

@@ -137,7 +137,7 @@ class LearnedDetector:
 
     @property
     def tag(self) -> str:
-        """``det-<sha256[:12]>``: names caches and the graphs built from its detections."""
+        """``det-<sha256[:12]>``: names the detections cache of this very file."""
         return f"det-{self.sha[:12]}"
 
     @property
@@ -148,7 +148,8 @@ class LearnedDetector:
         """``(N, 22)`` float32 confidences of every state of ``scene`` (computed once, cached)."""
         from ..io import atomic_write_bytes
 
-        file = None if self.cache_root is None else self.cache_root / f"{scene.name}.npy"
+        key = f"{scene.name}-{scene.digest[:12]}" if scene.digest else scene.name
+        file = None if self.cache_root is None else self.cache_root / f"{key}.npy"
         if file is not None and file.is_file():
             try:
                 conf = np.load(file, allow_pickle=False)

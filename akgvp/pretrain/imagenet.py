@@ -18,12 +18,12 @@ from ..constants import CATEGORIES
 
 def train_imagenet(corpus, out, scale: str, cfg, progress: bool = True) -> dict:
     """Train on ``corpus`` (:class:`~.corpus.Corpus`), write ``out`` (weights + stamp)."""
-    from ..encoders.base import ImageTrunk
+    from ..encoders.base import RANDOM_INIT, ImageTrunk, resolve_weights
     from ..encoders.imagenet import MEAN, STD, _load
     from . import loop
     from .checkpoint import save_weights
 
-    net = _load(scale, "random-init", "random-init")
+    net = _load(scale, resolve_weights(RANDOM_INIT, (), ""))
     head = nn.Linear(net.fc.in_features, len(CATEGORIES))
     body = nn.Sequential(*[getattr(net, n) for n in ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3", "layer4")])
     model = nn.ModuleDict({"body": body, "head": head})

@@ -96,7 +96,7 @@ def choose_threads(model: nn.Module, loss_fn: Callable[[int], Tensor], cfg: Loop
 def run(path: Path, model: nn.Module, cfg: LoopConfig, loss_fn: Callable[[int], Tensor], desc: str,
         progress: bool = True) -> LoopResult:
     """Minimise ``loss_fn(step)`` for ``cfg.steps`` steps; resumes from ``<path>.resume`` if present."""
-    from tqdm import tqdm
+    from ..progress import step_bar
 
     params = [p for p in model.parameters() if p.requires_grad]
     decay = [p for p in params if p.ndim >= 2]
@@ -116,9 +116,8 @@ def run(path: Path, model: nn.Module, cfg: LoopConfig, loss_fn: Callable[[int], 
     if progress and probe:
         print(f"{desc}: {threads} torch thread(s) (probe: {probe})")
     t0 = time.perf_counter()
-    bar = tqdm(range(res.resumed_at, cfg.steps), desc=desc, unit="step", disable=not progress,
-               initial=res.resumed_at, total=cfg.steps)
-    for step in bar:
+    bar = step_bar(cfg.steps, res.resumed_at, desc) if progress else None
+    for step in range(res.resumed_at, cfg.steps):
         for g in opt.param_groups:
             g["lr"] = lr_at(step, cfg)
         loss = loss_fn(step)
@@ -126,11 +125,15 @@ def run(path: Path, model: nn.Module, cfg: LoopConfig, loss_fn: Callable[[int], 
         loss.backward()
         opt.step()
         res.losses.append(float(loss.detach()))
-        bar.set_postfix(loss=f"{res.losses[-1]:.3f}")
+        if bar is not None:
+            bar.update()
+            bar.set_postfix(loss=f"{res.losses[-1]:.3f}")
         if (step + 1) % cfg.save_every == 0 and step + 1 < cfg.steps:
             save_resume(path, {"model": model.state_dict(), "optimizer": opt.state_dict(), "losses": res.losses,
                                "steps": cfg.steps})
     res.seconds = time.perf_counter() - t0
+    if bar is not None:
+        bar.close()
     model.eval()
     return res
 

@@ -1,13 +1,15 @@
-"""The perception report, ``reports/perception.md`` and ``.json``: what the encoders and the detector
-know about the navigation *test* scenes (never seen by any pre-training).
+"""The perception report, ``reports/<profile>/perception.md`` and ``.json``: what the encoders and
+the detector know about the navigation *test* scenes (never seen by any pre-training).
 
-Per encoder (random-init and pre-trained in-world): the held-out linear-probe ROC-AUC of
-"category visible in this view" from f_img (fitted on the training scenes' feature store, scored
-on the test scenes; :func:`probe`, also ``benchmarks/feature_probe.py``). Per CLIP encoder: text ->
-frame retrieval, per category the average precision of the prompt "a photo of a {category}."
-ranking the test frames by cosine similarity, against the frames where the category is visible
-(the contract's visibility, 1.5 m). For the learned detector: per-category AP, and precision /
-recall at its operating thresholds, against the same labels. JSON keys: docs/encoders.md.
+Per encoder (random-init and pre-trained in-world): the held-out linear-probe ROC-AUC of "goal
+category visible in this view" (the contract's visibility, 1.5 m: what a navigator must tell)
+from f_img, fitted on the training scenes' feature store and scored on the test scenes
+(:func:`probe`, also ``benchmarks/feature_probe.py``). Per CLIP encoder: text -> frame
+retrieval, per category the average precision of the prompt "a photo of a {category}." ranking
+the test frames by cosine similarity, against the frames that show the category at any distance
+(``in_view``, from the renderer's per-pixel object ids, as the corpus captions name them). For
+the learned detector: per-category AP, and precision / recall at its operating thresholds,
+against the contract's visibility (what it reports). JSON keys: docs/encoders.md.
 """
 
 from __future__ import annotations
@@ -56,16 +58,34 @@ def store_arrays(store_dir: Path, world) -> np.ndarray:
     return np.concatenate([np.asarray(store.scene(s.name).image, np.float32).reshape(-1, n) for s in world.scenes])
 
 
-def clip_retrieval(weights: str, scale: str, test_world) -> dict[str, float]:
-    """Per-category AP of "a photo of a {category}." ranking the test frames (CLIP image embedding)."""
+def in_view_labels(world, profile) -> np.ndarray:
+    """``(N, 22)`` bool: the categories each state's frame shows at any distance (the corpus's
+    ``in_view`` rule, re-rendered with object ids); the scenes' own visibility must come out the
+    same, or the world was not built by this generator and seed."""
+    from ..errors import InputError
+    from .corpus import label_scene
+
+    out = []
+    for scene in world.scenes:
+        seed = 0 if scene.seed is None else int(scene.seed)
+        lab = label_scene(scene.name, profile, seed, 16)
+        if lab["near"].shape != scene.category_visible.shape or not (lab["near"] == scene.category_visible).all():
+            raise InputError(scene.path, "seed", f"a synthetic scene of generator seed {seed} (its visibility must re-render)", "another layout")
+        out.append(lab["in_view"])
+    return np.concatenate(out)
+
+
+def clip_retrieval(weights: str, scale: str, test_world, labels: np.ndarray, pretrained_dir: Path | None = None) -> dict[str, float]:
+    """Per-category AP of "a photo of a {category}." ranking the test frames (CLIP image
+    embedding) against ``labels (N, 22)``."""
     import open_clip
     import torch
 
-    from ..encoders.base import ImageTrunk, resolve_weights
+    from ..encoders.base import ImageTrunk, pretrained_file, resolve_weights
     from ..encoders.clip import HOW_TO, PROMPT, _create_model, category_phrase
 
-    kind, _ = resolve_weights(weights, ("openai",) if scale == "full" else (), HOW_TO)
-    model = _create_model(scale, kind, weights).eval()
+    inworld = None if pretrained_dir is None else pretrained_file(pretrained_dir, "clip-rn50", scale)
+    model = _create_model(scale, resolve_weights(weights, ("openai",) if scale == "full" else (), HOW_TO, inworld)).eval()
     prep = ImageTrunk(torch.nn.Identity(), model.visual.image_size[0], open_clip.OPENAI_DATASET_MEAN, open_clip.OPENAI_DATASET_STD)
     with torch.inference_mode():
         text = model.encode_text(open_clip.tokenize([PROMPT.format(category_phrase(c)) for c in CATEGORIES]), normalize=True)
@@ -75,7 +95,7 @@ def clip_retrieval(weights: str, scale: str, test_world) -> dict[str, float]:
             for i in range(0, len(frames), 256):
                 img = model.encode_image(prep.preprocess(torch.from_numpy(np.array(frames[i:i + 256]))), normalize=True)
                 sims.append((img @ text.T).numpy())
-    return per_category_ap(np.concatenate(sims), test_world.category_visible)
+    return per_category_ap(np.concatenate(sims), labels)
 
 
 def detector_metrics(det, test_world) -> dict:
@@ -109,8 +129,12 @@ def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=
     train = World.open(paths.scenes, profile.scenes("train"))
     test = World.open(paths.scenes, profile.scenes("test"))
     out: dict = {"world": paths.world, "profile": profile.name, "test_scenes": test.names, "test_states": int(test.n_states),
-                 "train_states": int(train.n_states), "labels": "contract visibility (category visible within 1.5 m)",
+                 "train_states": int(train.n_states), "labels": {
+                     "probe_auc": "contract visibility (goal category visible within 1.5 m)",
+                     "retrieval_ap": "in view at any distance (>= 0.1 % of the frame's pixels, renderer object ids)",
+                     "detector": "contract visibility (what the detector reports)"},
                  "encoders": {}}
+    shown = None
     for name, weights, scale in encoders:
         tag = encoder_tag(name, weights, scale)
         store_dir = paths.features(tag)
@@ -118,7 +142,8 @@ def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=
         entry = {"encoder": name, "weights": weights, "scale": scale,
                  "weights_stamp": FeatureStore.open(store_dir, test).weights_stamp, "probe_auc": _summary(aucs)}
         if name == "clip-rn50":
-            entry["retrieval_ap"] = _summary(clip_retrieval(weights, scale, test))
+            shown = in_view_labels(test, profile) if shown is None else shown
+            entry["retrieval_ap"] = _summary(clip_retrieval(weights, scale, test, shown, paths.pretrained))
         out["encoders"][tag] = entry
     if detector is not None:
         out["detector"] = detector_metrics(detector, test)
@@ -133,7 +158,8 @@ def render_markdown(rep: dict) -> str:
     """The Markdown form of :func:`build_report`'s dict."""
     lines = [f"# Perception on the test scenes ({rep['world']} world, {rep['profile']} profile)", "",
              f"Test scenes {', '.join(rep['test_scenes'])} ({rep['test_states']} states; probes fitted on the "
-             f"{rep['train_states']} training states). Labels: {rep['labels']}. Written by `akgvp pretrain report`.", "",
+             f"{rep['train_states']} training states). Labels: probe — {rep['labels']['probe_auc']}; retrieval — "
+             f"{rep['labels']['retrieval_ap']}; detector — {rep['labels']['detector']}. Written by `akgvp pretrain report`.", "",
              "| encoder | weights | probe ROC-AUC mean (min, n) | CLIP retrieval AP mean (min, n) |", "|---|---|---|---|"]
     for tag, e in rep["encoders"].items():
         p, r = e["probe_auc"], e.get("retrieval_ap")

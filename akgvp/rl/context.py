@@ -72,9 +72,35 @@ def learned_detector(cfg: RunConfig):
 
 
 def graph_tag(cfg: RunConfig) -> str:
-    """Folder of the run's graphs: the encoder tag, ``+det-<sha12>`` when built from the learned detector."""
-    det = learned_detector(cfg)
-    return encoder_tag(cfg) if det is None else f"{encoder_tag(cfg)}+{det.tag}"
+    """Folder of the run's graphs: the encoder tag, plus ``+det-learned`` with the learned detector."""
+    from ..graph.artifact import LEARNED_GRAPHS
+
+    return encoder_tag(cfg) + (LEARNED_GRAPHS if cfg.detector == "learned" else "")
+
+
+def check_artifact_stamps(cfg: RunConfig, store, graphs_dir: Path, det) -> None:
+    """The stable folders (``@inworld``, ``+det-learned``) hold what this run reads: the store's
+    weights stamp is the in-world file's, the graphs' detector stamp is the run's detector's."""
+    from ..encoders.base import INWORLD, pretrained_file, resolve_weights
+
+    e = cfg.encoder
+    if e.weights == INWORLD:
+        scale = e.resolved_scale(cfg.profile)
+        want = resolve_weights(INWORLD, (), "", pretrained_file(run_paths(cfg).pretrained, e.name, scale)).stamp
+        if store.weights_stamp != want:
+            raise InputError(store.path, "weights_stamp", f"features of the current in-world weights {want} (rerun `akgvp features build "
+                             f"--weights inworld`, or `dvc repro`)", store.weights_stamp)
+    manifest = graphs_dir / "continuous" / "manifest.json"
+    if not manifest.is_file():
+        return
+    meta = read_json(manifest, "a graph manifest")
+    if meta.get("weights_stamp", store.weights_stamp) != store.weights_stamp:
+        raise InputError(manifest, "weights_stamp", f"graphs built from the run's features ({store.weights_stamp}; rerun `akgvp graph "
+                         "build`, or `dvc repro`)", meta.get("weights_stamp"))
+    want = "oracle" if det is None else det.stamp
+    if cfg.detector in ("oracle", "learned") and meta.get("detector", "oracle") != want:
+        raise InputError(manifest, "detector", f"graphs built from the run's detector ({want}; rerun `akgvp graph build "
+                         f"--detector {cfg.detector}`, or `dvc repro`)", meta.get("detector"))
 
 
 def open_builder(cfg: RunConfig, world: World, hidden: tuple[str, ...] = ()) -> ObservationBuilder:
@@ -85,6 +111,7 @@ def open_builder(cfg: RunConfig, world: World, hidden: tuple[str, ...] = ()) -> 
 
     store = FeatureStore.open(run_paths(cfg).features(encoder_tag(cfg)), world)
     det = learned_detector(cfg)
+    check_artifact_stamps(cfg, store, run_paths(cfg).graphs(graph_tag(cfg)), det)
     detections = None if det is None else np.concatenate([det(s) for s in world.scenes])
     seen = masked_detector(hidden, det or ground_truth_detector) if hidden else det
     return ObservationBuilder(world, store, view_features(world, store.object_features, seen), cfg.detector,
@@ -118,7 +145,7 @@ class TrainingContext:
         from ..encoders import create_encoder
 
         e = self.cfg.encoder
-        return create_encoder(e.name, e.weights, e.resolved_scale(self.cfg.profile)).unfreeze()
+        return create_encoder(e.name, e.weights, e.resolved_scale(self.cfg.profile), run_paths(self.cfg).pretrained).unfreeze()
 
 
 def navigator_context(cfg: RunConfig, train_world: World) -> dict:

@@ -117,12 +117,13 @@ def _import_features(args: argparse.Namespace, found: dict[str, Path], scenes_di
 
     names = _chosen(found, args)
     world = World.open(scenes_dir, names)
-    encoder = create_encoder(args.encoder, args.weights, scale=get_profile(args.profile).encoder_scale)
+    paths = world_paths("savn", get_profile(args.profile).name, args.data_root)
+    encoder = create_encoder(args.encoder, args.weights, get_profile(args.profile).encoder_scale, paths.pretrained)
     if args.weights == "random-init":
         print(f"warning: the public feature maps of {args.features} come from a pretrained CLIP, but --weights random-init "
               "gives f_obj a RANDOM text tower that is not aligned with them (pass --weights openai or a weights file)",
               file=sys.stderr)
-    store_dir = world_paths("savn", get_profile(args.profile).name, args.data_root).features(encoder.tag)
+    store_dir = paths.features(encoder.tag)
     status = write_feature_store(world, {n: found[n] for n in names}, encoder, store_dir, args.features)
     print(f"features of {sum(v == 'written' for v in status.values())} scenes written to {store_dir}")
 
