@@ -16,8 +16,8 @@ DEFAULT_SPECS = ("experiments/main.yaml", "experiments/zeroshot.yaml", "ablation
 def _matrix_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", help="override the spec's profile (tiny | demo | paper-size)")
     p.add_argument("--world", help="override the spec's world (synthetic | thor | savn)")
-    p.add_argument("--weights", help="CLIP RN50 weights (random-init | openai | pretrained | FILE)")
-    p.add_argument("--imagenet-weights", help="ImageNet RN50 weights (random-init | IMAGENET1K_V2 | pretrained | FILE)")
+    p.add_argument("--weights", help="CLIP RN50 weights (inworld | random-init | openai | pretrained | FILE; default: the spec's)")
+    p.add_argument("--imagenet-weights", help="ImageNet RN50 weights (inworld | random-init | IMAGENET1K_V2 | pretrained | FILE; default: the spec's)")
     p.add_argument("--encoder-scale", choices=ENCODER_SCALES, help="encoder architecture scale of every run (default: the spec's, i.e. the profile's)")
     p.add_argument("--detector", choices=DETECTORS, help="what fills the detections of the detector-based navigators (RunConfig.detector)")
     p.add_argument("--seeds", type=int, nargs="+", help="override the spec's seeds")

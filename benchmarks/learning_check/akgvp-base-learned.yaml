@@ -1,11 +1,11 @@
 # Demo-world learning check (issue 14): AKGVP-Base on in-world pre-trained CLIP features with the
 # learned detector (detector: learned), 30k env steps (the demo budget of the main table). Needs: akgvp corpus build / pretrain clip /
 # pretrain detector --profile demo --scale tiny; akgvp features build --profile demo --scale tiny
-# --weights data/synthetic/demo/pretrained/clip-rn50-tiny.pt; akgvp graph build --profile demo
-# --scale tiny --weights data/synthetic/demo/pretrained/clip-rn50-tiny.pt --detector learned.
+# --weights inworld; akgvp graph build --profile demo --scale tiny --weights inworld --detector learned
+# (what `dvc repro` builds with the default params).
 world: synthetic
 profile: demo
-encoder: {name: clip-rn50, weights: data/synthetic/demo/pretrained/clip-rn50-tiny.pt, scale: tiny}
+encoder: {name: clip-rn50, weights: inworld, scale: tiny}
 navigator: {name: akgvp-base}
 detector: learned
 train:

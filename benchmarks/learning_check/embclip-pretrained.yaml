@@ -3,7 +3,7 @@
 # pre-trained features of akgvp-base-learned.yaml.
 world: synthetic
 profile: demo
-encoder: {name: clip-rn50, weights: data/synthetic/demo/pretrained/clip-rn50-tiny.pt, scale: tiny}
+encoder: {name: clip-rn50, weights: inworld, scale: tiny}
 navigator: {name: embclip}
 train:
   total_steps: 600000

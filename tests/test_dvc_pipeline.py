@@ -1,0 +1,66 @@
+"""dvc.yaml names the folders the code writes: with the default params (in-world weights, the
+learned detector) the feature / graph outputs DVC declares are the ones the runs read."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import yaml
+
+from akgvp.rl.config import RunConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _params_and_stages() -> tuple[dict, dict]:
+    params = yaml.safe_load((ROOT / "params.yaml").read_text())
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    return params, stages
+
+
+def _fill(text: str, params: dict) -> str:
+    """``${name}`` from ``params`` (twice: a foreach item may hold ``${tag_suffix}``); others stay."""
+    for _ in range(2):
+        text = re.sub(r"\$\{([\w.]+)\}", lambda m: str(params.get(m.group(1), m.group(0))), text)
+    return text
+
+
+def _outs(stage: dict, params: dict) -> list[str]:
+    return [_fill(o if isinstance(o, str) else next(iter(o)), params) for o in stage.get("outs", [])]
+
+
+def test_default_params_are_in_world_perception():
+    params, _ = _params_and_stages()
+    assert (params["weights"], params["imagenet_weights"], params["detector"]) == ("inworld", "inworld", "learned")
+
+
+def test_declared_folders_are_the_ones_runs_read(tmp_path):
+    from akgvp.rl.context import encoder_tag, graph_tag, run_paths
+
+    params, stages = _params_and_stages()
+    declared = {o for s in stages.values() if "outs" in s for o in _outs(s, params)}
+    family_deps = {_fill(d, params) for d in stages["family"]["do"]["deps"]}
+    for name, key in (("clip-rn50", "weights"), ("imagenet-rn50", "imagenet_weights")):
+        for detector in ("learned", "oracle"):  # the demo's rows and Table I's upper-bound row
+            cfg = RunConfig.model_validate({"world": params["world"], "profile": params["profile"], "detector": detector,
+                                            "data_root": "data",
+                                            "encoder": {"name": name, "weights": params[key], "scale": params["encoder_scale"]}})
+            paths = run_paths(cfg)
+            assert str(paths.features(encoder_tag(cfg))) in declared, (name, detector)
+            graphs = str(paths.graphs(graph_tag(cfg)))
+            assert graphs in declared and graphs in family_deps, (name, detector, graphs)
+
+
+def test_pretrained_files_feed_the_feature_stages():
+    from akgvp.encoders.base import pretrained_file
+    from akgvp.paths import world_paths
+
+    params, stages = _params_and_stages()
+    made = {o for k, item in stages["pretrain"]["foreach"].items()
+            for o in _outs(stages["pretrain"]["do"], {**params, "key": k, "item.file": item["file"]})}
+    base = world_paths(params["world"], params["profile"], "data")
+    for stage, name in (("features-clip", "clip-rn50"), ("features-imagenet", "imagenet-rn50")):
+        file = str(pretrained_file(base.pretrained, name, params["encoder_scale"]))
+        assert file in made and file in {_fill(d, params) for d in stages[stage]["deps"]}, (stage, file)
+    assert "reports/${profile}/perception.json" in str(stages["perception"]["outs"])
