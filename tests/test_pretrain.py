@@ -3,6 +3,8 @@ learned detector in the observation builder, and the errors of missing / corrupt
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -261,3 +263,40 @@ def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
     md = render_markdown(rep)
     assert "| `clip-rn50-tiny@random-init` | random-init | 0.900 (0.800, 3) | 0.100 (0.000, 3) |" in md
     assert d["stamp"] in md
+
+
+@pytest.mark.slow
+def test_default_perception_path_end_to_end(tiny_data, tmp_path, monkeypatch):
+    """The demo's defaults on the tiny world, by the CLIs dvc.yaml runs: corpus -> the three
+    pre-trainings -> ``--weights inworld`` features -> graphs from the learned detector and the
+    oracle -> Table I's AKGVP (CI) row (learned) and its upper-bound row (oracle), then the table."""
+    import shutil
+
+    from akgvp.harness.tracking import Tracking
+
+    root = tmp_path / "data"
+    shutil.copytree(world_paths("synthetic", "tiny", tiny_data).base, root / "synthetic" / "tiny",
+                    ignore=shutil.ignore_patterns("features", "graphs"))
+    r = ["--profile", "tiny", "--data-root", str(root)]
+    assert main(["corpus", "build", *r, "--per-type", "1"]) == 0
+    for kind in ("clip", "imagenet", "detector"):
+        assert main(["pretrain", kind, *r, "--steps", "6", "--batch", "32", "--threads", "1"]) == 0
+    assert main(["features", "build", *r, "--encoder", "clip-rn50", "--weights", "inworld", "--threads", "1"]) == 0
+    for det in ("learned", "oracle"):
+        assert main(["graph", "build", *r, "--encoder", "clip-rn50", "--weights", "inworld", "--zones", "4",
+                     "--no-figures", "--detector", det]) == 0
+    assert (root / "synthetic" / "tiny" / "graphs" / "clip-rn50-tiny@inworld+det-learned" / "continuous").is_dir()
+    monkeypatch.chdir(tmp_path)
+    spec = str(Path(__file__).resolve().parents[1] / "experiments" / "main.yaml")
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    rows = ["--variant", "AKGVP (CI)", "--variant", "AKGVP (CI), oracle detector"]
+    assert main(["run", spec, *r, "--seeds", "0", *rows, "--tracking-uri", uri, "--executor", "inline"]) == 0
+    client = Tracking(uri).client
+    runs = client.search_runs([e.experiment_id for e in client.search_experiments()], "attributes.status = 'FINISHED'")
+    got = {r.data.tags["akgvp.variant"]: (r.data.tags["akgvp.detector"], r.data.tags["akgvp.weights_stamp"])
+           for r in runs if "akgvp.digest" in r.data.tags}
+    assert got["AKGVP (CI)"][0] == "learned" and got["AKGVP (CI), oracle detector"][0] == "oracle", got
+    assert all(stamp.startswith("clip-rn50-tiny@inworld (inworld:tiny-64px:s6:") for _d, stamp in got.values()), got
+    assert main(["tables", spec, "--profile", "tiny", "--tracking-uri", uri, "--out", str(tmp_path / "t")]) == 0
+    md = (tmp_path / "t" / "tableI-main.md").read_text()
+    assert "learned (pre-trained in-world" in md and "the oracle (ground truth) in 'AKGVP (CI), oracle detector'" in md

@@ -84,12 +84,19 @@ def tag_key(text: str) -> str:
 
 def weights_stamp(cfg: RunConfig) -> str:
     """The encoder tag that names the run's feature store and graphs, stamp included
-    (``clip-rn50@random-init``, ``clip-rn50@openai``, ``..@file-<sha>``; the store's rule)."""
+    (``clip-rn50@random-init``, ``clip-rn50@openai``, ``..@file-<sha>``; the store's rule), and for
+    ``inworld`` the file's own stamp: ``clip-rn50-tiny@inworld (inworld:demo-64px:s300:45cd7d2fc453)``."""
+    from ..encoders.base import INWORLD, pretrained_file, resolve_weights
     from ..errors import InputError
-    from ..rl.context import encoder_tag
+    from ..rl.context import encoder_tag, run_paths
 
     try:
-        return encoder_tag(cfg)
+        tag = encoder_tag(cfg)
+        if cfg.encoder.weights != INWORLD:
+            return tag
+        e = cfg.encoder
+        file = pretrained_file(run_paths(cfg).pretrained, e.name, e.resolved_scale(cfg.profile))
+        return f"{tag} ({resolve_weights(INWORLD, (), '', file).stamp})"
     except (InputError, KeyError):
         return f"{cfg.encoder.name}@{cfg.encoder.weights}"
 
@@ -137,10 +144,10 @@ def _identity_tags(job: RunJob) -> dict[str, str]:
 def input_paths(cfg: RunConfig) -> dict[str, Path]:
     """The data a run reads, by role: the episode lists, the feature store and the graphs."""
     from ..envs.episodes import SPLIT_FILES
-    from ..rl.context import run_paths
+    from ..rl.context import encoder_tag, graph_tag, run_paths
 
-    paths, tag = run_paths(cfg), weights_stamp(cfg)
-    return {"episodes": paths.episodes, "features": paths.features(tag), "graphs": paths.graphs(tag),
+    paths = run_paths(cfg)
+    return {"episodes": paths.episodes, "features": paths.features(encoder_tag(cfg)), "graphs": paths.graphs(graph_tag(cfg)),
             "eval_episodes": paths.episodes / SPLIT_FILES[cfg.eval.episodes]}
 
 
