@@ -21,6 +21,20 @@ class GraphAdaptation(nn.Module):
     def forward(self, nodes: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
         """``nodes (B, M, D)``, ``zone (B,)`` long Z_C, ``observed (B, D)`` f_(x_t,z_t),
         ``update (B,)`` bool (rows without update keep their nodes) -> ``(B, M, D)``."""
+        if not torch.is_grad_enabled():
+            return self._rows_only(nodes, zone, observed, update)
         sel = nn.functional.one_hot(zone, nodes.shape[1]).to(nodes.dtype) * update.to(nodes.dtype)[:, None]
         step = self.lam * sel.unsqueeze(-1)  # lambda I_ZC, (B, M, 1)
         return step * observed.unsqueeze(1) + (1 - step) * nodes
+
+    def _rows_only(self, nodes: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
+        """:meth:`forward` without autograd: only the updated node of each updated row is
+        computed (the same element-wise operations, so the same numbers; the other nodes are
+        copied instead of being multiplied by 1 and added to 0)."""
+        out = nodes.clone()
+        rows = update.nonzero().squeeze(1)
+        if len(rows):
+            z = zone[rows]
+            step = self.lam * torch.ones(len(rows), 1, dtype=nodes.dtype, device=nodes.device)
+            out[rows, z] = step * observed[rows] + (1 - step) * nodes[rows, z]
+        return out

@@ -100,10 +100,22 @@ class Navigator(nn.Module, abc.ABC):
         if state is None:
             state = self.initial_state(obs)
         elif bool(obs.episode_start.any()):
-            fresh = self.initial_state(obs)
-            m = obs.episode_start
-            state = {k: torch.where(m.view(-1, *([1] * (v.dim() - 1))), fresh[k], v) for k, v in state.items()}
+            state = self._reset_rows(obs, state)
         return self.step(obs, state)
+
+    def _reset_rows(self, obs: Obs, state: State) -> State:
+        """``state`` with the rows whose episode starts replaced by :meth:`initial_state` of
+        those rows only (per-row, so the same values as a full-batch initial state; out of place,
+        so autograd sees it)."""
+        rows = obs.episode_start.nonzero().squeeze(1)
+        if len(rows) == obs.batch_size:
+            return self.initial_state(obs)
+        fresh = self.initial_state(obs.index(rows))
+        out = {}
+        for k, v in state.items():
+            dtype = torch.promote_types(v.dtype, fresh[k].dtype)
+            out[k] = v.to(dtype).index_put((rows,), fresh[k].to(dtype))
+        return out
 
 
 _REGISTRY: dict[str, type[Navigator]] = {}

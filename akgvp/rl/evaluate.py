@@ -134,8 +134,11 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
 
 def _forward(model, builder, obs, state, act: np.ndarray):
     """The navigator on the rows ``act`` only; returns its output and the full-batch state."""
-    sub = obs if len(act) == len(obs.active) else dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
     dev = model_device(model)
+    if len(act) == len(obs.active):  # every slot active: no gather / scatter of the state
+        out = model(to_device(builder(obs), dev), state)
+        return out, dict(out.state)
+    sub = dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
     rows = torch.from_numpy(act).to(dev)
     sub_state = None if state is None else {k: v[rows] for k, v in state.items()}
     out = model(to_device(builder(sub), dev), sub_state)
