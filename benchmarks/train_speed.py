@@ -26,6 +26,9 @@ import sys
 import time
 from pathlib import Path
 
+import akgvp  # noqa: F401  (before torch: sets OMP_WAIT_POLICY before libgomp loads)
+
+# isort: split
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
@@ -161,8 +164,19 @@ def eval_speed(shape: str, batch: int, episodes: int, threads: int, device: torc
     run_episodes(nav, world, builder, eps[:batch], ec, seed=1, bf16=bf16)  # warm-up
     t, c = time.perf_counter(), time.process_time()
     rows, _ = run_episodes(nav, world, builder, eps, ec, seed=0, bf16=bf16)
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
     n = sum(r["L"] for r in rows)
-    return n / (time.perf_counter() - t), n / (time.process_time() - c)
+    return n / wall, n / cpu, n / _forward_calls(rows, batch)
+
+
+def _forward_calls(rows: list[dict], batch: int) -> int:
+    """How many batched forward passes the evaluation of ``rows`` took (slots refill in list
+    order, so this replays the slot schedule of :class:`~akgvp.envs.vec.VecObjectNav`)."""
+    free = np.zeros(batch, dtype=np.int64)  # step at which each slot is free again
+    for r in rows:
+        i = int(free.argmin())
+        free[i] += r["L"]
+    return int(free.max())
 
 
 def competitor() -> subprocess.Popen:
@@ -200,9 +214,10 @@ def measure_shape(shape: str, args, device: torch.device) -> dict:
     for t in sorted({_layout(x)[1] * _layout(x)[0] for x in args.layouts}):
         for bf16 in (False, True) if args.bf16 else (False,):
             name = f"{t} thread(s) {'bf16' if bf16 else 'fp32'}"
-            wall, per_cpu = eval_speed(shape, 64, args.eval_episodes, t, device, bf16)
+            wall, per_cpu, rows = eval_speed(shape, 64, args.eval_episodes, t, device, bf16)
             res.setdefault("eval", {})[name] = wall
-            print(f"  eval  {name}, batch 64: {wall:7.0f} env-steps/s ({per_cpu:6.0f} per CPU-s)", flush=True)
+            print(f"  eval  {name}, batch 64: {wall:7.0f} env-steps/s ({per_cpu:6.0f} per CPU-s; "
+                  f"{rows:4.1f} active rows per forward on average)", flush=True)
     return res
 
 
@@ -227,6 +242,15 @@ def summary(results: dict) -> None:
             print(f"  eval  {shape:5s} shapes, batch 64, {e}: {ev[e]:7.0f}/s   >= {TARGETS['eval']:.0f}/s")
 
 
+def _cpu_model() -> str:
+    try:
+        return next(x.split(":", 1)[1].strip() for x in Path("/proc/cpuinfo").read_text().splitlines() if x.startswith("model name"))
+    except (OSError, StopIteration):
+        import platform
+
+        return platform.processor() or "unknown"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", nargs="+", choices=tuple(SHAPES), default=list(SHAPES))
@@ -234,11 +258,14 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3200, help="training env steps per measurement (paper shapes: x3)")
     ap.add_argument("--envs", type=int, default=16, help="envs per worker")
     ap.add_argument("--no-bf16", dest="bf16", action="store_false", help="skip the bf16 autocast measurements")
-    ap.add_argument("--eval-episodes", type=int, default=128, help="evaluation episodes")
+    ap.add_argument("--eval-episodes", type=int, default=1024,
+                    help="evaluation episodes (with few, the batch runs mostly part-empty at the end of the list)")
     ap.add_argument("--device", default="cpu", help="auto | cpu | cuda[:N] (2-worker layouts: CPU only)")
     ap.add_argument("--compete", action="store_true", help="run a competing CPU-bound process during the measurements")
     args = ap.parse_args()
     device = resolve_device(args.device, "--device")
+    print(f"CPU {_cpu_model()}; uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}; "
+          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, device {device}, "
           f"load avg {os.getloadavg()[0]:.1f}" + (torch.cuda.get_device_name(device) if device.type == "cuda" else ""))
     args.roof = {}
@@ -254,7 +281,7 @@ def main() -> None:
         if comp is not None:
             comp.kill()
     summary(results)
-    print(f"load avg at the end {os.getloadavg()[0]:.1f}" + (" (with the competing process)" if comp else ""))
+    print(f"uptime at the end: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}" + (" (with the competing process)" if comp else ""))
 
 
 if __name__ == "__main__":

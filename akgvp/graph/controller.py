@@ -91,7 +91,8 @@ class HighLevelController(nn.Module):
     @staticmethod
     def nearest_zone(nodes: Tensor, observed: Tensor) -> Tensor:
         """``(B, M, D), (B, D) -> (B,)``: node nearest (Euclidean) to the observed feature."""
-        return (nodes - observed.to(nodes.dtype).unsqueeze(1)).pow(2).sum(-1).argmin(1)
+        d = nodes - observed.to(nodes.dtype).unsqueeze(1)
+        return (d * d).sum(-1).argmin(1)  # d * d: what pow(2) computes, in one cheaper pass
 
     def initial_state(self, room_type: Tensor, target_feature: Tensor) -> State:
         """Fresh episode state: ``nodes (B, M, D)`` = the initial graph of each row's room type,

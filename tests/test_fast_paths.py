@@ -1,0 +1,60 @@
+"""The evaluation's shortcuts (issue 16) compute the same numbers as the plain formulas they replace."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import torch
+from test_rl_toys import toy_setup
+
+from akgvp.envs.vec import VecObjectNav
+from akgvp.graph.adapt import GraphAdaptation
+from akgvp.policy import create_navigator
+
+torch.set_num_threads(1)
+
+
+def test_adaptation_without_autograd_equals_the_eq4_formula_bitwise():
+    g = torch.Generator().manual_seed(0)
+    nodes, observed = torch.randn(6, 5, 8, generator=g), torch.randn(6, 8, generator=g)
+    zone, update = torch.tensor([0, 4, 2, 2, 1, 3]), torch.tensor([True, False, True, True, False, True])
+    adapt = GraphAdaptation(0.37)
+    with torch.enable_grad():
+        formula = adapt(nodes, zone, observed, update).detach()  # the one-hot eq.-4 expression
+    with torch.no_grad():
+        fast = adapt(nodes, zone, observed, update)
+    assert torch.equal(fast, formula)
+    assert not torch.equal(fast, nodes)  # the updated rows did move
+    assert torch.equal(fast[1], nodes[1]) and torch.equal(fast[4], nodes[4])
+
+
+def test_reset_of_some_rows_equals_the_full_batch_initial_state():
+    world, builder, graphs = toy_setup()
+    torch.manual_seed(0)
+    nav = create_navigator("akgvp-base", builder.dims, {}, graphs=graphs).eval()
+    env = VecObjectNav(world, 6, seed=1)
+    obs = builder(env.reset())
+    with torch.no_grad():
+        state = nav(obs, None).state
+        for _ in range(3):  # move the state away from the initial one
+            state = nav(builder(env.step(np.full(6, 2))[0]), state).state
+        obs = builder(env.step(np.array([5, 0, 5, 1, 0, 0]))[0])  # Done ends rows 0 and 2
+        assert obs.episode_start.tolist() == [True, False, True, False, False, False]
+        m = obs.episode_start
+        fresh = nav.initial_state(obs)
+        want = {k: torch.where(m.view(-1, *([1] * (v.dim() - 1))), fresh[k], v) for k, v in state.items()}
+        got = nav._reset_rows(obs, state)
+    assert got.keys() == want.keys()
+    assert all(torch.equal(got[k], want[k]) and got[k].dtype == want[k].dtype for k in want)
+    assert not torch.equal(got["hl.nodes"], state["hl.nodes"])
+
+
+def test_importing_akgvp_makes_openmp_threads_wait_passively_unless_told_otherwise():
+    code = "import akgvp, os; print(os.environ['OMP_WAIT_POLICY'])"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    run = lambda e: subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True, check=True).stdout.strip()  # noqa: E731
+    assert run(env) == "PASSIVE"
+    assert run({**env, "OMP_WAIT_POLICY": "ACTIVE"}) == "ACTIVE"
