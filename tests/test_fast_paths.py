@@ -58,3 +58,51 @@ def test_importing_akgvp_makes_openmp_threads_wait_passively_unless_told_otherwi
     run = lambda e: subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True, check=True).stdout.strip()  # noqa: E731
     assert run(env) == "PASSIVE"
     assert run({**env, "OMP_WAIT_POLICY": "ACTIVE"}) == "ACTIVE"
+
+
+def test_pick_threads_takes_the_free_cpus_at_least_one():
+    from akgvp.rl.layout import pick_threads
+
+    assert pick_threads(2, 2, 0.0) == 2
+    assert pick_threads(2, 2, 0.4) == 2  # a mostly idle machine
+    assert pick_threads(2, 2, 1.0) == 1  # one competing process: one thread
+    assert pick_threads(2, 2, 5.0) == 1
+    assert pick_threads(1, 16, 0.0) == 1  # never more than asked
+    assert pick_threads(16, 16, 3.0) == 13
+
+
+def _fake_task(root, pid, tid, state, nice):
+    d = root / str(pid) / "task" / str(tid)
+    d.mkdir(parents=True)
+    rest = ["0"] * 40
+    rest[0], rest[16] = state, str(nice)
+    (d / "stat").write_text(f"{tid} (py thon) " + " ".join(rest) + "\n")
+
+
+def test_busy_cpus_counts_runnable_tasks_of_others_not_niced_above_us(tmp_path):
+    from akgvp.rl.layout import busy_cpus
+
+    mine = os.nice(0)
+    _fake_task(tmp_path, 11, 11, "R", mine)        # counts
+    _fake_task(tmp_path, 11, 12, "R", mine)        # a second runnable thread of it: counts
+    _fake_task(tmp_path, 12, 12, "S", mine)        # sleeping
+    _fake_task(tmp_path, 13, 13, "R", mine + 5)    # niced background job
+    _fake_task(tmp_path, os.getpid(), os.getpid(), "R", mine)  # this process
+    assert busy_cpus(samples=2, interval=0.0, proc=tmp_path) == 2.0
+
+
+def test_evaluation_rows_do_not_depend_on_the_thread_count():
+    from akgvp.envs.episodes import sample_episodes
+    from akgvp.rl.a3c import torch_threads
+    from akgvp.rl.config import EvalConfig
+    from akgvp.rl.evaluate import run_episodes
+
+    world, builder, graphs = toy_setup()
+    torch.manual_seed(0)
+    nav = create_navigator("akgvp-base", builder.dims, {}, graphs=graphs)
+    episodes = sample_episodes(world.scenes, 24, 0, "test")
+    runs = []
+    for n in (1, 2):
+        with torch_threads(n):
+            runs.append(run_episodes(nav, world, builder, episodes, EvalConfig(max_steps=15, batch=8), seed=0)[0])
+    assert runs[0] == runs[1]

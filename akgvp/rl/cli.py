@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import yaml
@@ -79,6 +80,7 @@ def _evaluate(args) -> int:
     out = Path(args.out) if args.out else run_dir / "eval" / f"{cfg.eval.episodes}-{args.checkpoint if args.checkpoint in ('best', 'last') else 'custom'}"
     record = _record_indices(args.record)
     result = evaluate(_checkpoint(run_dir, args.checkpoint), cfg, out, record=record)
+    print(f"evaluate: {result.threads}", file=sys.stderr)
     print(json.dumps({k: round(v, 4) for k, v in result.metrics.items()}))
     print(f"per-episode CSV: {result.csv}")
     if len(result.tde_scale):

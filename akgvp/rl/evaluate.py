@@ -33,6 +33,7 @@ from .a3c import torch_threads
 from .checkpoint import load_checkpoint, load_model_state
 from .config import EvalConfig, RunConfig
 from .device import autocast, model_device, resolve_device, to_device
+from .layout import eval_threads
 from .tde import summarize_tde, write_tde
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
@@ -50,6 +51,8 @@ class EvalResult:
     artifacts: list[Path] = field(default_factory=list)
     #: Per-step TDE scale of every active row, ``(n,)`` (empty for navigators without TDE).
     tde_scale: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    #: How many torch threads the evaluation used, and why (:func:`akgvp.rl.layout.eval_threads`).
+    threads: str = ""
 
 
 class _Slot:
@@ -201,9 +204,12 @@ def write_csv(path: Path, rows: list[dict]) -> Path:
     return path
 
 
-def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None) -> EvalResult:
+def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None,
+             threads: int | None = None) -> EvalResult:
     """Evaluate ``checkpoint`` on ``cfg.eval.episodes``; writes ``episodes.csv`` and ``metrics.json``
-    under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers."""
+    under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers, whatever
+    the torch thread count (``threads``; default: the CPUs other work leaves free,
+    :func:`akgvp.rl.layout.eval_threads`)."""
     from .context import open_episodes, open_training
 
     ckpt = load_checkpoint(checkpoint)
@@ -212,7 +218,8 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     model.to(resolve_device(cfg.train.device))
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     tde: list[np.ndarray] = []
-    with torch_threads(cfg.train.threads):
+    threads, why = (threads, f"{threads} torch thread(s), as asked") if threads else eval_threads()
+    with torch_threads(threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
                                     bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde)
     metrics = metrics_of(rows, cfg.eval.proximity_success)
@@ -226,4 +233,4 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     atomic_write_json(out_dir / "metrics.json", {"metrics": metrics, "checkpoint": str(checkpoint),
                                                  "episodes": cfg.eval.episodes, "seed": cfg.seed,
                                                  "steps": int(ckpt["counters"].get("steps", 0))})
-    return EvalResult(metrics, path, traces, rows, artifacts, scale)
+    return EvalResult(metrics, path, traces, rows, artifacts, scale, threads=why)
