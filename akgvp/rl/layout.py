@@ -1,12 +1,14 @@
-"""How many torch threads an evaluation gets: the CPUs that other work leaves free.
+"""How many torch threads an evaluation gets: the CPUs its run trained on, as far as other work
+leaves them free.
 
 An evaluation's numbers do not depend on its thread count (every episode's actions come from its
 own noise, and the per-row results are the same; ``tests/test_fast_paths.py``), so
-:func:`akgvp.rl.evaluate.evaluate` may use every free CPU. On a machine that other processes keep
-busy (the harness's second job, another user) more threads than free CPUs only make the threads
-wait for each other, so it takes what :func:`busy_cpus` says is left (:func:`pick_threads`), at
-least one, and says what it chose. Training keeps ``train.threads`` as configured (its float sums
-would change with the count, and a run must resume bit-identically).
+:func:`akgvp.rl.evaluate.evaluate` asks for the run's whole CPU budget, ``train.workers x
+train.threads`` (its workers are idle then). On a machine that other processes keep busy (the
+harness's second job, another user) more threads than free CPUs only make the threads wait for
+each other, so it takes what :func:`busy_cpus` says is left (:func:`pick_threads`), at least one,
+and says what it chose. Training keeps ``train.threads`` as configured (its float sums would
+change with the count, and a run must resume bit-identically).
 """
 
 from __future__ import annotations
@@ -67,9 +69,9 @@ def _runnable(stat: Path, my_nice: int) -> bool:
     return fields[0] == "R" and int(fields[16]) <= my_nice
 
 
-def eval_threads(cpus: int | None = None) -> tuple[int, str]:
-    """``(threads, why)`` for a standalone evaluation on this machine."""
+def eval_threads(requested: int, cpus: int | None = None) -> tuple[int, str]:
+    """``(threads, why)`` for an evaluation asking for ``requested`` threads on this machine."""
     cpus = cpus or os.cpu_count() or 1
     busy = busy_cpus()
-    n = pick_threads(cpus, cpus, busy)
-    return n, f"{n} torch thread(s): {cpus} CPU(s), {busy:.0f} busy with other work"
+    n = pick_threads(requested, cpus, busy)
+    return n, f"{n} torch thread(s) of {requested} asked: {cpus} CPU(s), {busy:.0f} busy with other work"
