@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -208,8 +209,8 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
              threads: int | None = None) -> EvalResult:
     """Evaluate ``checkpoint`` on ``cfg.eval.episodes``; writes ``episodes.csv`` and ``metrics.json``
     under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers, whatever
-    the torch thread count (``threads``; default: ``train.workers x train.threads``, capped by the
-    CPUs other work leaves free, :func:`akgvp.rl.layout.eval_threads`)."""
+    the torch thread count (``threads``; default: every CPU that other work leaves free,
+    :func:`akgvp.rl.layout.eval_threads`)."""
     from .context import open_episodes, open_training
 
     ckpt = load_checkpoint(checkpoint)
@@ -218,7 +219,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     model.to(resolve_device(cfg.train.device))
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     tde: list[np.ndarray] = []
-    threads, why = (threads, f"{threads} torch thread(s), as asked") if threads else eval_threads(cfg.train.workers * cfg.train.threads)
+    threads, why = (threads, f"{threads} torch thread(s), as asked") if threads else eval_threads(os.cpu_count() or 1)
     with torch_threads(threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
                                     bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde)

@@ -1,10 +1,8 @@
-"""How many torch threads an evaluation gets: the CPUs its run trained on, as far as other work
-leaves them free.
+"""How many torch threads an evaluation gets: the CPUs that other work leaves free.
 
 An evaluation's numbers do not depend on its thread count (every episode's actions come from its
 own noise, and the per-row results are the same; ``tests/test_fast_paths.py``), so
-:func:`akgvp.rl.evaluate.evaluate` asks for the run's whole CPU budget, ``train.workers x
-train.threads`` (its workers are idle then). On a machine that other processes keep busy (the
+:func:`akgvp.rl.evaluate.evaluate` asks for every CPU of the machine. On a machine that other processes keep busy (the
 harness's second job, another user) more threads than free CPUs only make the threads wait for
 each other, so it takes what :func:`busy_cpus` says is left (:func:`pick_threads`), at least one,
 and says what it chose. Training keeps ``train.threads`` as configured (its float sums would
