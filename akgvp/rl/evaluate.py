@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from .a3c import torch_threads
 from .checkpoint import load_checkpoint, load_model_state
 from .config import EvalConfig, RunConfig
 from .device import autocast, model_device, resolve_device, to_device
+from .layout import eval_threads
 from .tde import summarize_tde, write_tde
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
@@ -50,6 +52,8 @@ class EvalResult:
     artifacts: list[Path] = field(default_factory=list)
     #: Per-step TDE scale of every active row, ``(n,)`` (empty for navigators without TDE).
     tde_scale: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    #: How many torch threads the evaluation used, and why (:func:`akgvp.rl.layout.eval_threads`).
+    threads: str = ""
 
 
 class _Slot:
@@ -134,8 +138,11 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
 
 def _forward(model, builder, obs, state, act: np.ndarray):
     """The navigator on the rows ``act`` only; returns its output and the full-batch state."""
-    sub = obs if len(act) == len(obs.active) else dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
     dev = model_device(model)
+    if len(act) == len(obs.active):  # every slot active: no gather / scatter of the state
+        out = model(to_device(builder(obs), dev), state)
+        return out, dict(out.state)
+    sub = dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
     rows = torch.from_numpy(act).to(dev)
     sub_state = None if state is None else {k: v[rows] for k, v in state.items()}
     out = model(to_device(builder(sub), dev), sub_state)
@@ -198,9 +205,12 @@ def write_csv(path: Path, rows: list[dict]) -> Path:
     return path
 
 
-def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None) -> EvalResult:
+def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None,
+             threads: int | None = None) -> EvalResult:
     """Evaluate ``checkpoint`` on ``cfg.eval.episodes``; writes ``episodes.csv`` and ``metrics.json``
-    under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers."""
+    under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers, whatever
+    the torch thread count (``threads``; default: every CPU that other work leaves free,
+    :func:`akgvp.rl.layout.eval_threads`)."""
     from .context import open_episodes, open_training
 
     ckpt = load_checkpoint(checkpoint)
@@ -209,7 +219,8 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     model.to(resolve_device(cfg.train.device))
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     tde: list[np.ndarray] = []
-    with torch_threads(cfg.train.threads):
+    threads, why = (threads, f"{threads} torch thread(s), as asked") if threads else eval_threads(os.cpu_count() or 1)
+    with torch_threads(threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
                                     bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde)
     metrics = metrics_of(rows, cfg.eval.proximity_success)
@@ -223,4 +234,4 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     atomic_write_json(out_dir / "metrics.json", {"metrics": metrics, "checkpoint": str(checkpoint),
                                                  "episodes": cfg.eval.episodes, "seed": cfg.seed,
                                                  "steps": int(ckpt["counters"].get("steps", 0))})
-    return EvalResult(metrics, path, traces, rows, artifacts, scale)
+    return EvalResult(metrics, path, traces, rows, artifacts, scale, threads=why)
