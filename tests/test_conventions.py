@@ -50,6 +50,28 @@ def test_experiment_is_tagged_to_open_on_training_runs(setup):
     assert exp.tags[EXPERIMENT_KIND] == KIND_TRAINING == "custom_model_development"
 
 
+def ui_bundle() -> str:
+    """The installed MLflow UI's JavaScript (skips where the wheel ships none)."""
+    import mlflow
+
+    js = sorted((Path(mlflow.__file__).parent / "server" / "js" / "build" / "static" / "js").glob("*.js"))
+    if not js:
+        pytest.skip("this mlflow has no UI bundle")
+    return "".join(f.read_text(errors="replace") for f in js)
+
+
+def test_the_kind_and_the_view_query_are_values_the_installed_ui_knows():
+    """Our tag value is the UI's own training kind, and the URL the docs and `akgvp run` print
+    names the UI's training workflow through the parameter the UI reads (docs/harness.md)."""
+    from akgvp.harness.tracking import UI_TRAINING_VIEW, ui_url
+
+    js = ui_bundle()
+    assert f'CUSTOM_MODEL_DEVELOPMENT="{KIND_TRAINING}"' in js and f'"{EXPERIMENT_KIND}"' in js
+    key, value = UI_TRAINING_VIEW.split("=")
+    assert f'MACHINE_LEARNING="{value}"' in js and f'.get("{key}")' in js
+    assert ui_url("7") == "http://127.0.0.1:5000/#/experiments/7/runs?workflowType=machine_learning"
+
+
 def test_an_experiment_made_without_the_kind_gets_it(setup):
     _, uri, _ = setup
     t = Tracking(uri)
@@ -104,6 +126,55 @@ def test_parent_per_variant_holds_mean_and_std_of_its_nested_seeds(setup):
     assert len(all_runs(uri, parents=True)) == 2
     assert again["Table I | Beta"].info.run_id == beta.info.run_id
     assert again["Table I | Beta"].data.metrics["test_SR_mean"] == pytest.approx(0.55)
+
+
+def duplicates(run_dir: Path, client, run_id: str) -> set[str]:
+    """Files of ``run_dir`` whose bytes are also a file of the run's (local) MLflow artifact store."""
+    from urllib.parse import unquote, urlparse
+
+    from akgvp.rl.checkpoint import sha256
+
+    root = Path(unquote(urlparse(client.get_run(run_id).info.artifact_uri).path))
+    logged = {sha256(f) for f in root.rglob("*") if f.is_file()}
+    assert logged, f"nothing logged under {root}"
+    return {f.relative_to(run_dir).as_posix() for f in run_dir.rglob("*") if f.is_file() and f.stat().st_size and sha256(f) in logged}
+
+
+def test_a_finished_run_keeps_one_copy_of_what_mlflow_holds_and_viz_finds_its_checkpoint(setup):
+    from akgvp.harness.artifacts import KEPT
+    from akgvp.rl.cli import _checkpoint
+    from akgvp.viz.runs import resolve_run
+
+    jobs, uri, runs_root = setup
+    (out,) = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    run_dir, client = out.job.run_dir(runs_root), Tracking(uri).client
+    assert out.status == "finished"
+    assert duplicates(run_dir, client, out.run_id) <= set(KEPT)  # the checkpoint only in MLflow
+    assert not (run_dir / "checkpoints" / "last.json").exists()
+    ptr = json.loads((run_dir / "checkpoints" / "last.json.mlflow.json").read_text())
+    assert ptr["run_id"] == out.run_id and ptr["artifact_path"] == "checkpoint/last.json"
+    found = _checkpoint(run_dir, str(run_dir / "checkpoints" / "last.json"))  # akgvp evaluate --checkpoint PATH
+    assert json.loads(found.read_text()) == {"steps": 40} and "mlartifacts" in found.parts
+    (run_dir / "config.json").write_text(out.job.cfg.model_dump_json())
+    assert resolve_run(run_dir / "checkpoints" / "last.json").checkpoint == found  # akgvp viz RUN/checkpoints/...
+    found.write_text("{}")  # an artifact that changed under the pointer is refused, naming it
+    with pytest.raises(Exception, match="sha256"):
+        _checkpoint(run_dir, str(run_dir / "checkpoints" / "last.json"))
+
+
+def test_an_unfinished_run_keeps_its_local_checkpoints_and_resumes_from_them(setup):
+    from akgvp.provenance import identify
+
+    jobs, uri, runs_root = setup
+    run_dir = identify(jobs[0]).run_dir(runs_root)
+    run_dir.mkdir(parents=True)
+    (run_dir / "fail-once").touch()
+    (out,) = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert out.status == "failed"
+    assert json.loads((run_dir / "checkpoints" / "last.json").read_text())["steps"] == 20  # kept for the resume
+    (out,) = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    assert out.status == "finished" and "start 20" in (run_dir / "calls.log").read_text()
+    assert not (run_dir / "checkpoints" / "last.json").exists()
 
 
 def test_sweep_is_a_parent_run_with_its_trials_nested(setup, tmp_path: Path):
@@ -180,43 +251,49 @@ def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_num
 
 
 @pytest.mark.slow
-def test_tiny_variants_are_wired_distinctly_and_best_checkpoints_hold_weights_only(tiny_data, tmp_path: Path, empty_db: Path):
-    """Random, Baseline and AKGVP (CI) of Table I, seed 0, real train/evaluate at the tiny budget:
-    their evaluations on the same episodes must not be identical (the tiny profile once left every
-    policy uniform, so all rows had byte-identical episodes.csv)."""
+def test_tiny_variants_are_wired_distinctly_and_finished_runs_keep_one_copy(tiny_data, tmp_path: Path, empty_db: Path):
+    """Every pair of Table I's rows, seed 0, real train/evaluate at the tiny budget: their
+    evaluations on the same episodes must not be identical (the tiny profile once left the
+    policies near uniform, so rows had byte-identical episodes.csv: Random, Baseline, HOZ and
+    AKGVP-CI first, then L-sTDE, AKGVP (released) and AKGVP-CI). Each FINISHED run keeps no local
+    copy of what MLflow holds; its weights-only best checkpoint is found through the pointer."""
+    import itertools
+
     import pandas as pd
     import torch
 
-    from akgvp.rl.checkpoint import load_checkpoint
+    from akgvp.harness.artifacts import KEPT
+    from akgvp.rl.checkpoint import load_checkpoint, resolve_checkpoint
     from akgvp.spec import expand, with_overrides
 
     torch.set_num_threads(1)
     rel = Path(__file__).resolve().parents[1] / "experiments" / "main.yaml"
     spec, _ = check(rel)
-    spec = with_overrides(spec, profile="tiny", seeds=[0], variants=["Random", "Baseline", "AKGVP (CI)"], data_root=tiny_data)
+    spec = with_overrides(spec, profile="tiny", seeds=[0], data_root=tiny_data)
     jobs = expand(spec, rel)
+    assert len(jobs) == len(spec.variants) >= 9
     shutil.copy(empty_db, tmp_path / "mlflow.db")
     out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}",
                    executor="inline", show_progress=False)
-    assert [o.status for o in out] == ["finished"] * 3, [o.error for o in out]
+    assert [o.status for o in out] == ["finished"] * len(jobs), [o.error for o in out]
     evals = {o.job.variant: pd.read_csv(o.job.run_dir(tmp_path / "runs") / "eval" / "episodes.csv") for o in out}
-    names = list(evals)
-    for i, a in enumerate(names):
-        for b in names[i + 1:]:
-            assert list(evals[a]["episode"]) == list(evals[b]["episode"])  # the same fixed episodes
-            assert list(evals[a]["actions"]) != list(evals[b]["actions"]), f"{a} and {b} took identical actions"
+    same = [(a, b) for a, b in itertools.combinations(evals, 2) if list(evals[a]["actions"]) == list(evals[b]["actions"])]
+    assert all(list(e["episode"]) == list(evals["Random"]["episode"]) for e in evals.values())  # the same fixed episodes
+    assert not same, f"rows with identical actions on every episode: {same}"
     t = Tracking(f"sqlite:///{tmp_path / 'mlflow.db'}")
     for o in out:
-        best = load_checkpoint(o.job.run_dir(tmp_path / "runs") / "checkpoints" / "best.pt")
-        assert best["optimizer"] is None and best["model"]  # weights only; last.pt keeps the optimiser
-        assert not (o.job.run_dir(tmp_path / "runs") / "checkpoints" / "last.pt").exists()  # dropped once FINISHED
+        run_dir = o.job.run_dir(tmp_path / "runs")
+        assert duplicates(run_dir, t.client, o.run_id) <= set(KEPT)
+        assert not (run_dir / "checkpoints" / "last.pt").exists()  # dropped once FINISHED
+        best = load_checkpoint(resolve_checkpoint(run_dir / "checkpoints" / "best.pt"))
+        assert best["optimizer"] is None and best["model"]  # weights only; last.pt kept the optimiser
         # every evaluated run logs the recording of the fixed episodes 0, 3, 7 of its list
         arts = [a.path for a in t.client.list_artifacts(o.run_id, "rerun")]
         assert arts == ["rerun/test-ep0-3-7.rrd"], arts
-        rrd = o.job.run_dir(tmp_path / "runs") / "eval" / "rerun" / "test-ep0-3-7.rrd"
-        printed = subprocess.run([shutil.which("rerun") or str(Path(sys.executable).with_name("rerun")), "rrd", "print", str(rrd)],
-                                 capture_output=True, text=True, check=True).stdout
-        assert all(f"ep{e:04d}/" in printed for e in (0, 3, 7)), printed[:500]
+    rrd = t.client.download_artifacts(out[-1].run_id, "rerun/test-ep0-3-7.rrd", str(tmp_path))
+    printed = subprocess.run([shutil.which("rerun") or str(Path(sys.executable).with_name("rerun")), "rrd", "print", rrd],
+                             capture_output=True, text=True, check=True).stdout
+    assert all(f"ep{e:04d}/" in printed for e in (0, 3, 7)), printed[:500]
 
 
 def test_map_labels_do_not_overlap_and_the_target_keeps_its_label():

@@ -70,7 +70,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     reused = sum(o.action == "reuse" for o in outcomes)
     print(f"runs: {counts['finished']} finished, {counts['skipped']} skipped (already FINISHED"
           f"{f'; {reused} of them reused from another family' if reused else ''}), {counts['failed']} failed")
+    _print_ui_hint(args.tracking_uri, sorted({j.family for j in jobs}))
     return 1 if failed else 0
+
+
+def _print_ui_hint(uri: str | None, families: list[str]) -> None:
+    """Where the runs are in the MLflow UI (its training-runs view, not the GenAI page)."""
+    from .tracking import Tracking, ui_url
+
+    t = Tracking(uri)
+    served = t.uri.startswith(("http://", "https://"))
+    print("MLflow UI:" if served else f"MLflow UI: mlflow ui --backend-store-uri {t.uri} --host 127.0.0.1, then")
+    for family in families:
+        print(f"  {ui_url(t.experiment_id(family), t.uri.rstrip('/') if served else 'http://127.0.0.1:5000')}  ({family})")
 
 
 def cmd_tables(args: argparse.Namespace) -> int:

@@ -22,6 +22,7 @@ from pathlib import Path
 from ..io import atomic_write_json
 from ..rl.config import RunConfig
 from ..spec import RunJob
+from .artifacts import drop_local_copies
 from .conventions import final_metrics, link_and_summarize
 from .recordings import evaluate_recorded
 from .tracking import RunTracker, Tracking
@@ -125,17 +126,8 @@ def execute(item: WorkItem) -> dict[str, float]:
     finally:
         lock.close()
     tracker.finish("FINISHED")
-    drop_resume_checkpoint(item.run_dir)
+    drop_local_copies(item.run_dir, tracker.client, item.run_id, item.uri)
     return metrics
-
-
-def drop_resume_checkpoint(run_dir: Path) -> None:
-    """Delete ``checkpoints/last.pt`` (weights + optimiser state, ~4x ``best.pt``) of a run that
-    FINISHED: its digest is skipped from now on, so it is never resumed; ``best.pt`` (weights only,
-    also in MLflow) stays for ``akgvp viz``. Called only after the run is marked FINISHED."""
-    last = Path(run_dir) / "checkpoints" / "last.pt"
-    if last.is_file() and (Path(run_dir) / "checkpoints" / "best.pt").is_file():
-        last.unlink()
 
 
 def die_with_parent() -> None:

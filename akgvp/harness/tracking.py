@@ -23,15 +23,25 @@ from ..spec import RunJob, flatten
 
 TAG = "akgvp."
 Action = Literal["skip", "resume", "new"]
-#: The experiment tag the MLflow 3 UI reads to open an experiment on its training-runs view
-#: (without it, the GenAI "traces" page); values from the UI: ``custom_model_development``.
+#: The experiment tag of the MLflow 3 UI's experiment kind (its value for training runs:
+#: ``custom_model_development``). MLflow 3.18's UI reads it only when its workflow switch is off,
+#: and the build hard-codes the switch on, so the view comes from :data:`UI_TRAINING_VIEW` or the
+#: browser's remembered choice instead (docs/harness.md, "MLflow"); older 3.x UIs read the tag.
 EXPERIMENT_KIND, KIND_TRAINING = "mlflow.experimentKind", "custom_model_development"
+#: The URL query that opens the MLflow 3.18 UI on its training-runs view whatever the browser
+#: last chose (the UI's ``workflowType`` URL parameter wins over its localStorage).
+UI_TRAINING_VIEW = "workflowType=machine_learning"
 RANDOM_INIT_WARNING = "RANDOM-INIT ENCODER WEIGHTS: not the paper's pretrained encoder; numbers are not comparable to the paper"
 
 
 def default_tracking_uri(explicit: str | None = None) -> str:
     """``explicit``, else ``$MLFLOW_TRACKING_URI``, else ``sqlite:///<cwd>/mlflow.db``."""
     return explicit or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path('mlflow.db').resolve()}"
+
+
+def ui_url(experiment_id: str, base: str = "http://127.0.0.1:5000") -> str:
+    """The experiment's training-runs view in the MLflow UI at ``base``."""
+    return f"{base}/#/experiments/{experiment_id}/runs?{UI_TRAINING_VIEW}"
 
 
 def experiment_name(family: str) -> str:

@@ -8,6 +8,8 @@ plain containers, no pickled code.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import random
 from pathlib import Path
 
@@ -79,3 +81,61 @@ def load_model_state(model: torch.nn.Module, ckpt: dict, path: str | Path, navig
         detail = "; ".join(line.strip() for line in msg[1:4]) or (msg[0] if msg else type(e).__name__)
         raise InputError(path, "model", f"a checkpoint of the navigator {navigator or type(model).__name__} with its shapes "
                          "(was it trained by another navigator or config?)", detail[:400]) from None
+
+
+#: Suffix of the pointer that stands where a checkpoint was before only MLflow kept it.
+POINTER_SUFFIX = ".mlflow.json"
+
+
+def sha256(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def pointer_path(path: str | Path) -> Path:
+    """``checkpoints/best.pt`` -> ``checkpoints/best.pt.mlflow.json``."""
+    path = Path(path)
+    return path.with_name(path.name + POINTER_SUFFIX)
+
+
+def resolve_checkpoint(path: str | Path) -> Path:
+    """``path`` itself when it is a file, else the MLflow artifact its pointer names (checked
+    against the pointer's sha256); neither is an :class:`InputError` naming ``path``."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    ptr = pointer_path(path)
+    if not ptr.is_file():
+        raise InputError(path, "checkpoint", f"a checkpoint file or its MLflow pointer {ptr.name} (train first)", "missing")
+    try:
+        p = json.loads(ptr.read_text())
+        got = _artifact_file(p["tracking_uri"], p["run_id"], p["artifact_path"])
+    except (ValueError, KeyError, OSError) as e:
+        raise InputError(ptr, "checkpoint", "a pointer to a checkpoint in a reachable MLflow artifact store", f"{type(e).__name__}: {e}") from None
+    except Exception as e:  # MlflowException: unknown run, unreachable server
+        raise InputError(ptr, "run_id", "an MLflow run that holds the checkpoint (is the tracking URI right?)", str(e).splitlines()[0][:300]) from None
+    if sha256(got) != p.get("sha256"):
+        raise InputError(got, "sha256", p.get("sha256"), "a different file (the MLflow artifact changed)")
+    return got
+
+
+def _artifact_file(tracking_uri: str, run_id: str, artifact_path: str) -> Path:
+    """The artifact's own file in a local (``file:``) artifact store; else a download into a
+    fresh temporary folder."""
+    import tempfile
+    from urllib.parse import unquote, urlparse
+
+    import mlflow
+    from mlflow.tracking import MlflowClient
+
+    root = urlparse(MlflowClient(tracking_uri).get_run(run_id).info.artifact_uri)
+    if root.scheme in ("", "file"):
+        local = Path(unquote(root.path)) / artifact_path
+        if local.is_file():
+            return local
+    dst = tempfile.mkdtemp(prefix="akgvp-checkpoint-")
+    return Path(mlflow.artifacts.download_artifacts(run_id=run_id, artifact_path=artifact_path, tracking_uri=tracking_uri, dst_path=dst))

@@ -56,9 +56,10 @@ def _printer(quiet: bool):
 
 
 def _checkpoint(run_dir: Path, which: str) -> Path:
-    if which in ("best", "last"):
-        return run_dir / "checkpoints" / f"{which}.pt"
-    return Path(which)
+    """best | last | PATH; a FINISHED run's checkpoint is found through its MLflow pointer."""
+    from .checkpoint import resolve_checkpoint
+
+    return resolve_checkpoint(run_dir / "checkpoints" / f"{which}.pt" if which in ("best", "last") else Path(which))
 
 
 def _evaluate(args) -> int:

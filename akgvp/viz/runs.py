@@ -20,13 +20,15 @@ from pydantic import ValidationError
 from ..constants import CATEGORIES
 from ..envs.trace import EpisodeTrace
 from ..errors import InputError
+from ..rl.checkpoint import pointer_path, resolve_checkpoint
 from ..rl.config import RunConfig
 from ..scenes.contract import Scene
 from ..scenes.world import World
 from .record import EpisodeContext
 from .zones import ZoneLayout, position_zones, zone_layout
 
-#: What ``akgvp train`` writes: ``config.json`` and ``checkpoints/{best,last}.pt`` (akgvp.rl.train).
+#: What ``akgvp train`` writes: ``config.json`` and ``checkpoints/{best,last}.pt`` (akgvp.rl.train);
+#: a FINISHED run of ``akgvp run`` has ``checkpoints/best.pt.mlflow.json`` instead (akgvp.harness.artifacts).
 CONFIG_NAMES = ("config.json", "config.yaml")
 CHECKPOINT_PATTERNS = ("checkpoints/best.pt", "checkpoints/last.pt", "best*.pt", "*.pt", "checkpoints/*.pt")
 
@@ -59,7 +61,10 @@ def _find_checkpoint(run_dir: Path) -> Path:
         found = sorted(run_dir.glob(pattern), key=lambda p: p.stat().st_mtime)
         if found:
             return found[-1]
-    raise InputError(run_dir, "checkpoint", "a run folder with a .pt checkpoint (train first)", "none found")
+    for name in ("best.pt", "last.pt"):  # a FINISHED run's checkpoint lives in MLflow only
+        if pointer_path(run_dir / "checkpoints" / name).is_file():
+            return resolve_checkpoint(run_dir / "checkpoints" / name)
+    raise InputError(run_dir, "checkpoint", "a run folder with a .pt checkpoint or its MLflow pointer (train first)", "none found")
 
 
 def _find_config(start: Path) -> Path | None:
@@ -73,9 +78,9 @@ def _find_config(start: Path) -> Path | None:
 def resolve_run(path: str | Path, config: str | Path | None = None, label: str | None = None) -> Run:
     """A run folder or a checkpoint file, with its config (``config`` or found beside it)."""
     path = Path(path)
-    if not path.exists():
+    if not path.exists() and not pointer_path(path).is_file():
         raise InputError(path, "RUN_OR_CHECKPOINT", "a run folder or a checkpoint file", "missing")
-    ckpt = _find_checkpoint(path) if path.is_dir() else path
+    ckpt = _find_checkpoint(path) if path.is_dir() else resolve_checkpoint(path)
     cfg_file = Path(config) if config else _find_config(path if path.is_dir() else path.parent)
     if cfg_file is None or not cfg_file.is_file():
         raise InputError(path, "config", f"one of {CONFIG_NAMES} in the run folder, or --config", "none found")
