@@ -12,10 +12,15 @@ defaults:
   eval: {episodes: zeroshot-test}
 budget:
   tiny:        # the test suite: seconds
-    # a wiring check, not a learning one: at lr 1e-4 and 50-step rollouts 300 steps leave every
-    # policy uniform and each row's episodes byte-identical to Random's; lr 1e-2 with 10-step
-    # rollouts moves each row off uniform through its own inputs (tests/test_conventions.py)
-    train: {total_steps: 300, workers: 1, envs_per_worker: 4, rollout: 10, lr: 1.0e-2, val_every: 150, checkpoint_every: 150}
+    # a wiring check, not a learning one. Evaluation samples with per-episode Gumbel noise that
+    # every row shares (common random numbers), so a near-uniform policy takes Random's actions.
+    # With 4 envs x 10-step rollouts, 300 steps were 7 updates (3 by the first validation, whose
+    # checkpoint won val ties), and while a policy is near uniform its actor bias gets nearly the same
+    # gradient in every network from the same seeded trajectories: rows learned one action prior
+    # (seed 0: L-sTDE, AKGVP released and CI byte-identical). 1 env x 5-step rollouts = 60 updates,
+    # one validation at the end (best.pt = the trained weights); lr 2e-2 collapses rows onto one
+    # deterministic policy. tests/test_conventions.py compares every pair of Table I's rows.
+    train: {total_steps: 300, workers: 1, envs_per_worker: 1, rollout: 5, lr: 1.0e-2, val_every: 300, checkpoint_every: 150}
     eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
   demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds. 30k steps is 0.02 % of the
                # paper's budget, so lr is 10x the released 1e-4 and updates come every 10 steps
