@@ -185,8 +185,12 @@ def test_sweep_is_a_parent_run_with_its_trials_nested(setup, tmp_path: Path):
     trials = all_runs(uri, "main-sweep")
     assert len(trials) == 3 and {r.data.tags["mlflow.parentRunId"] for r in trials} == {parents[0].info.run_id}
     assert parents[0].data.metrics["val_SR_best"] == pytest.approx(study.best_value)
+    client = Tracking(uri).client
     for r in trials:
         assert "SR" not in r.data.metrics and "test_SR" not in r.data.metrics  # validation only
+        if r.info.status == "FINISHED":  # a trial keeps one copy of its logged files too
+            (run_dir,) = runs_root.glob(f"main-sweep/*/{r.data.tags['akgvp.digest'][:12]}")
+            assert duplicates(run_dir, client, r.info.run_id) <= {"eval/episodes.csv"}
 
 
 def test_progress_outside_a_terminal_is_plain_lines(setup, capsys, monkeypatch):

@@ -30,7 +30,8 @@ def _logged_sizes(client, run_id: str, folder: str) -> dict[str, int]:
 
 def _candidates(run_dir: Path) -> list[tuple[Path, str]]:
     """(local file, the artifact folder run_one logs it to), as :func:`akgvp.harness.runner.run_one` logs."""
-    out = [(f, "checkpoint") for f in sorted((run_dir / "checkpoints").glob("*")) if not f.name.endswith(POINTER_SUFFIX)]
+    ckpts = [*sorted((run_dir / "checkpoints").glob("*")), *sorted(run_dir.glob("*"))]  # best.pt; a test backend's own
+    out = [(f, "checkpoint") for f in ckpts if f.is_file() and not f.name.endswith(POINTER_SUFFIX)]
     out += [(f, "eval") for f in sorted((run_dir / "eval").glob("*")) if f.relative_to(run_dir).as_posix() not in KEPT]
     return out + [(f, "rerun") for f in sorted((run_dir / "eval").glob("**/*.rrd"))]
 

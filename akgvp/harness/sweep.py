@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..rl.config import RunConfig
 from ..spec import ExperimentSpec, RunJob, SearchParam, deep_merge, digest, resolve, slug
+from .artifacts import drop_local_copies
 from .conventions import PARENT_TAG, final_metric, study_parent
 from .runner import Backend, run_one
 from .tracking import RunTracker, Tracking
@@ -109,8 +110,9 @@ def _objective(spec: ExperimentSpec, spec_path: Path, tracking: Tracking, runs_r
         tracker.start(job)
         tracking.client.set_tag(run_id, "akgvp.optuna_trial", str(trial.number))
         tracking.client.set_tag(run_id, PARENT_TAG, study_parent(tracking, trial.study, job))
+        run_dir = runs_root / job.family / slug(name) / d[:12]
         try:
-            metrics = run_one(cfg, runs_root / job.family / slug(name) / d[:12], tracker, backend)
+            metrics = run_one(cfg, run_dir, tracker, backend)
         except optuna.TrialPruned:
             tracking.client.set_tag(run_id, "akgvp.pruned", "true")
             tracker.finish("KILLED")
@@ -119,6 +121,7 @@ def _objective(spec: ExperimentSpec, spec_path: Path, tracking: Tracking, runs_r
             tracker.finish("FAILED")
             raise
         tracker.finish("FINISHED")
+        drop_local_copies(run_dir, tracking.client, run_id, tracking.uri)
         return float(metrics[spec.sweep.objective])
 
     return objective
