@@ -162,18 +162,35 @@ def test_a_finished_run_keeps_one_copy_of_what_mlflow_holds_and_viz_finds_its_ch
         _checkpoint(run_dir, str(run_dir / "checkpoints" / "last.json"))
 
 
-def test_an_unfinished_run_keeps_its_local_checkpoints_and_resumes_from_them(setup):
+def evaluate_then_fail_once(checkpoint, cfg, out_dir, record=None):
+    """The fake evaluation; the first time, it names an artifact that does not exist, so the
+    run fails after its checkpoint was logged to MLflow."""
+    from test_harness import fake_evaluate
+
+    ev = fake_evaluate(checkpoint, cfg, out_dir, record)
+    flag = Path(out_dir).parent / "fail-after-logging"
+    if flag.is_file():
+        flag.unlink()
+        ev.artifacts = [Path(out_dir) / "missing.png"]
+    return ev
+
+
+def test_a_run_that_failed_after_logging_keeps_its_checkpoint_and_resumes(setup):
+    from akgvp.harness.runner import Backend
     from akgvp.provenance import identify
 
     jobs, uri, runs_root = setup
     run_dir = identify(jobs[0]).run_dir(runs_root)
     run_dir.mkdir(parents=True)
-    (run_dir / "fail-once").touch()
-    (out,) = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    (run_dir / "fail-after-logging").touch()
+    backend = Backend(FAKE.train, evaluate_then_fail_once)
+    (out,) = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=backend, show_progress=False)
     assert out.status == "failed"
-    assert json.loads((run_dir / "checkpoints" / "last.json").read_text())["steps"] == 20  # kept for the resume
-    (out,) = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
-    assert out.status == "finished" and "start 20" in (run_dir / "calls.log").read_text()
+    client = Tracking(uri).client
+    assert [a.path for a in client.list_artifacts(out.run_id, "checkpoint")] == ["checkpoint/last.json"]
+    assert json.loads((run_dir / "checkpoints" / "last.json").read_text())["steps"] == 40  # still local
+    (out,) = run_jobs(jobs[:1], runs_root=runs_root, tracking_uri=uri, executor="inline", backend=backend, show_progress=False)
+    assert out.status == "finished" and "start 40" in (run_dir / "calls.log").read_text()  # resumed, not restarted
     assert not (run_dir / "checkpoints" / "last.json").exists()
 
 
