@@ -349,7 +349,8 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     assert [o.action for o in again] == ["skip", "skip", "reuse", "skip"]
 
     reports = tmp_path / "reports"
-    args = ["--profile", "tiny", "--seeds", "0", "--data-root", tiny_data, "--tracking-uri", uri, "--out", str(reports)]
+    args = ["--profile", "tiny", "--seeds", "0", "--data-root", tiny_data, "--tracking-uri", uri, "--out", str(reports),
+            "--weights", "random-init", "--imagenet-weights", "random-init", "--detector", "oracle"]
     assert main(["tables", *(str(root / r) for r in TINY_ROWS), *args]) == 0
     md = (reports / "tableIV-components.md").read_text()
     assert "1 finished of 7 expected" in md and "(n=1)" in md

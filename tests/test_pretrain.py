@@ -3,7 +3,9 @@ learned detector in the observation builder, and the errors of missing / corrupt
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -106,7 +108,6 @@ def test_stable_folders_refuse_stale_contents(tiny_corpus, tiny_detector, tmp_pa
     """A store in ``@inworld`` built from an older in-world file, or graphs in ``+det-learned``
     from another detector (or other features), are refused by the run, naming the manifest."""
     import json
-    from types import SimpleNamespace
 
     from akgvp.encoders.base import pretrained_file
     from akgvp.pretrain.clip import train_clip
@@ -180,8 +181,8 @@ def test_detector_output_shape_and_range(tiny_detector, tiny_world_root, tmp_pat
     # the cache is keyed by the scene's digest: a rebuilt scene of the same name is not served stale rows
     np.save(cached, np.zeros_like(conf, np.float16))
     assert not det.confidences(scene).any()
-    scene.digest = "f" * 64
-    np.testing.assert_array_equal(det.confidences(scene), conf)
+    rebuilt = dataclasses.replace(scene, digest="f" * 64)  # a copy: World.open shares scene objects
+    np.testing.assert_array_equal(det.confidences(rebuilt), conf)
 
 
 def test_learned_detector_fills_obs_visible(tiny_detector, tiny_world_root):
@@ -240,9 +241,9 @@ def test_in_view_labels_rerender_the_navigation_scenes(tiny_world_root):
     shown = in_view_labels(test, get_profile("tiny"))
     near = np.asarray(test.category_visible, bool)
     assert shown.shape == near.shape and shown.sum() > near.sum()  # any distance: more than within 1.5 m
-    test.scenes[0].seed = 7  # another generator seed does not re-render this layout
+    other = SimpleNamespace(scenes=[dataclasses.replace(test.scenes[0], seed=7)])  # another generator seed
     with pytest.raises(InputError, match="seed"):
-        in_view_labels(test, get_profile("tiny"))
+        in_view_labels(other, get_profile("tiny"))
 
 
 def test_perception_report_detector_rows(tiny_detector, tiny_world_root):

@@ -63,7 +63,7 @@ def _log(tracking: Tracking, job, metrics: dict[str, float] | None, status: str 
 def logged(tmp_path_factory):
     uri = f"sqlite:///{tmp_path_factory.mktemp('tables') / 'mlflow.db'}"
     spec, _ = check(ROOT / "experiments/main.yaml")
-    spec = with_overrides(spec, profile="tiny")
+    spec = with_overrides(spec, profile="tiny", weights={"clip-rn50": "random-init", "imagenet-rn50": "random-init"})
     jobs = expand(spec, ROOT / "experiments/main.yaml")
     tracking = Tracking(uri)
     by = {(j.variant, j.seed): j for j in jobs}
@@ -124,6 +124,7 @@ def test_cli_tables(logged, tmp_path: Path, capsys):
 
     _, _, uri = logged
     out = tmp_path / "rep"
-    assert main(["tables", str(ROOT / "experiments/main.yaml"), "--profile", "tiny", "--tracking-uri", uri, "--out", str(out)]) == 0
+    assert main(["tables", str(ROOT / "experiments/main.yaml"), "--profile", "tiny", "--tracking-uri", uri, "--out", str(out),
+                 "--weights", "random-init", "--imagenet-weights", "random-init"]) == 0
     assert (out / "tableI-main.md").is_file()
     shutil.copytree(out, "/tmp/akgvp-tables-preview", dirs_exist_ok=True) if os.environ.get("AKGVP_PREVIEW") else None
