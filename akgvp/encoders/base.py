@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import abc
 import contextlib
-import hashlib
 from collections.abc import Iterator
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..errors import InputError
+from ..io import file_sha256
 
 RANDOM_INIT = "random-init"
 #: The in-world pre-trained weights of the world and profile at hand (``akgvp pretrain clip|imagenet``
@@ -35,15 +35,6 @@ INIT_SEED = 0
 SCALES = ("full", "tiny")
 #: Input side of each scale: RN50 at CLIP's 224; the tiny nets at the tiny profile's native 64.
 INPUT_SIZE = {"full": 224, "tiny": 64}
-
-
-def file_sha256(path: str | Path) -> str:
-    """sha256 hex digest of a file, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 @dataclass(frozen=True)

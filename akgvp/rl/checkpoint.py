@@ -8,7 +8,6 @@ plain containers, no pickled code.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import random
 from pathlib import Path
@@ -17,7 +16,7 @@ import numpy as np
 import torch
 
 from ..errors import InputError
-from ..io import atomic_torch_save
+from ..io import atomic_torch_save, file_sha256
 
 FORMAT = "akgvp-checkpoint"
 VERSION = 1
@@ -87,13 +86,7 @@ def load_model_state(model: torch.nn.Module, ckpt: dict, path: str | Path, navig
 POINTER_SUFFIX = ".mlflow.json"
 
 
-def sha256(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+sha256 = file_sha256  # the run folder's checkpoint pointers name it
 
 
 def pointer_path(path: str | Path) -> Path:
