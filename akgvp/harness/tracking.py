@@ -96,17 +96,12 @@ def weights_stamp(cfg: RunConfig) -> str:
     """The encoder tag that names the run's feature store and graphs, stamp included
     (``clip-rn50@random-init``, ``clip-rn50@openai``, ``..@file-<sha>``; the store's rule), and for
     ``inworld`` the file's own stamp: ``clip-rn50-tiny@inworld (inworld:demo-64px:s300:45cd7d2fc453)``."""
-    from ..encoders.base import INWORLD, pretrained_file, resolve_weights
     from ..errors import InputError
-    from ..rl.context import encoder_tag, run_paths
+    from ..rl.context import encoder_tag, inworld_stamp
 
     try:
-        tag = encoder_tag(cfg)
-        if cfg.encoder.weights != INWORLD:
-            return tag
-        e = cfg.encoder
-        file = pretrained_file(run_paths(cfg).pretrained, e.name, e.resolved_scale(cfg.profile))
-        return f"{tag} ({resolve_weights(INWORLD, (), '', file).stamp})"
+        tag, stamp = encoder_tag(cfg), inworld_stamp(cfg)
+        return tag if stamp is None else f"{tag} ({stamp})"
     except (InputError, KeyError):
         return f"{cfg.encoder.name}@{cfg.encoder.weights}"
 

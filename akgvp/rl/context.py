@@ -78,15 +78,23 @@ def graph_tag(cfg: RunConfig) -> str:
     return encoder_tag(cfg) + (LEARNED_GRAPHS if cfg.detector == "learned" else "")
 
 
-def check_artifact_stamps(cfg: RunConfig, store, graphs_dir: Path, det) -> None:
-    """The stable folders (``@inworld``, ``+det-learned``) hold what this run reads: the store's
-    weights stamp is the in-world file's, the graphs' detector stamp is the run's detector's."""
+def inworld_stamp(cfg: RunConfig) -> str | None:
+    """``inworld:<corpus>:s<steps>:<sha12>`` of the file ``weights: inworld`` reads for this run
+    (an :class:`InputError` when it is missing), else None."""
     from ..encoders.base import INWORLD, pretrained_file, resolve_weights
 
     e = cfg.encoder
-    if e.weights == INWORLD:
-        scale = e.resolved_scale(cfg.profile)
-        want = resolve_weights(INWORLD, (), "", pretrained_file(run_paths(cfg).pretrained, e.name, scale)).stamp
+    if e.weights != INWORLD:
+        return None
+    file = pretrained_file(run_paths(cfg).pretrained, e.name, e.resolved_scale(cfg.profile))
+    return resolve_weights(INWORLD, (), "", file).stamp
+
+
+def check_artifact_stamps(cfg: RunConfig, store, graphs_dir: Path, det) -> None:
+    """The stable folders (``@inworld``, ``+det-learned``) hold what this run reads: the store's
+    weights stamp is the in-world file's, the graphs' detector stamp is the run's detector's."""
+    want = inworld_stamp(cfg)
+    if want is not None:
         if store.weights_stamp != want:
             raise InputError(store.path, "weights_stamp", f"features of the current in-world weights {want} (rerun `akgvp features build "
                              f"--weights inworld`, or `dvc repro`)", store.weights_stamp)
