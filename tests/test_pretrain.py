@@ -262,7 +262,7 @@ def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
                                                         "probe_auc": {"mean": 0.9, "min": 0.8, "n": 3, "per_category": {}},
                                                         "retrieval_ap": {"mean": 0.1, "min": 0.0, "n": 3, "per_category": {}}}}}
     md = render_markdown(rep)
-    assert "| `clip-rn50-tiny@random-init` | random-init | 0.900 (0.800, 3) | 0.100 (0.000, 3) |" in md
+    assert "| `clip-rn50-tiny@random-init` | **RANDOM-INIT** (no pretraining) | 0.900 (0.800, 3) | 0.100 (0.000, 3) |" in md
     assert d["stamp"] in md
 
 

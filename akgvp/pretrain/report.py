@@ -164,7 +164,8 @@ def render_markdown(rep: dict) -> str:
     for tag, e in rep["encoders"].items():
         p, r = e["probe_auc"], e.get("retrieval_ap")
         ret = f"{_f(r['mean'])} ({_f(r['min'])}, {r['n']})" if r else "–"
-        lines.append(f"| `{tag}` | {e['weights_stamp']} | {_f(p['mean'])} ({_f(p['min'])}, {p['n']}) | {ret} |")
+        stamp = "**RANDOM-INIT** (no pretraining)" if e["weights_stamp"] == "random-init" else e["weights_stamp"]
+        lines.append(f"| `{tag}` | {stamp} | {_f(p['mean'])} ({_f(p['min'])}, {p['n']}) | {ret} |")
     d = rep.get("detector")
     if d:
         lines += ["", f"Detector: {d['stamp']} — mean AP {_f(d.get('ap_mean'))}, precision {_f(d.get('precision_mean'))}, "
