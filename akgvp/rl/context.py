@@ -94,10 +94,9 @@ def check_artifact_stamps(cfg: RunConfig, store, graphs_dir: Path, det) -> None:
     """The stable folders (``@inworld``, ``+det-learned``) hold what this run reads: the store's
     weights stamp is the in-world file's, the graphs' detector stamp is the run's detector's."""
     want = inworld_stamp(cfg)
-    if want is not None:
-        if store.weights_stamp != want:
-            raise InputError(store.path, "weights_stamp", f"features of the current in-world weights {want} (rerun `akgvp features build "
-                             f"--weights inworld`, or `dvc repro`)", store.weights_stamp)
+    if want is not None and store.weights_stamp != want:
+        raise InputError(store.path, "weights_stamp", f"features of the current in-world weights {want} (rerun `akgvp features build "
+                         f"--weights inworld`, or `dvc repro`)", store.weights_stamp)
     manifest = graphs_dir / "continuous" / "manifest.json"
     if not manifest.is_file():
         return
