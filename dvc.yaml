@@ -164,3 +164,19 @@ stages:
             cache: false
             x: step
             y: val_SR
+  # Which of the paper's claims the tables support (akgvp/harness/paper_claims.py: the rules in its
+  # docstring), from the four table CSVs the family stages wrote; the paper's numbers as reference.
+  paper-claims:
+    cmd: akgvp paper-claims --tables reports/${profile}/tables --out reports/${profile}
+    deps:
+      - reports/${profile}/tables/tableI-main.csv
+      - reports/${profile}/tables/tableII-zeroshot.csv
+      - reports/${profile}/tables/tableIII-pretraining.csv
+      - reports/${profile}/tables/tableIV-components.csv
+      - akgvp/harness/paper_claims.py
+      - akgvp/harness/paper_tables.json
+    outs:
+      - reports/${profile}/claims.md:
+          cache: false
+      - reports/${profile}/claims.json:
+          cache: false

@@ -64,3 +64,13 @@ def test_pretrained_files_feed_the_feature_stages():
         file = str(pretrained_file(base.pretrained, name, params["encoder_scale"]))
         assert file in made and file in {_fill(d, params) for d in stages[stage]["deps"]}, (stage, file)
     assert "reports/${profile}/perception.json" in str(stages["perception"]["outs"])
+
+
+def test_report_stages_read_what_the_family_stages_write():
+    """paper-claims reads the four table CSVs the family stages declare (so DVC orders them)."""
+    params, stages = _params_and_stages()
+    family = stages["family"]
+    tables = {o for item in family["foreach"].values() for o in _outs(family["do"], {**params, "item.table": item["table"]})}
+    deps = {_fill(d, params) for d in stages["paper-claims"]["deps"] if d.startswith("reports/")}
+    assert deps and deps <= tables, deps - tables
+    assert {f"reports/{params['profile']}/claims.{x}" for x in ("md", "json")} == set(_outs(stages["paper-claims"], params))

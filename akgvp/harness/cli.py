@@ -101,6 +101,15 @@ def cmd_tables(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_paper_claims(args: argparse.Namespace) -> int:
+    from . import paper_claims
+
+    tables = args.tables or Path("reports") / args.profile / "tables"
+    for f in paper_claims.write(tables, args.out or Path("reports") / args.profile):
+        print(f)
+    return 0
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import sweep
 
@@ -142,6 +151,12 @@ def register(sub) -> None:
     t.add_argument("--metrics-dir", type=Path, help="also write <dir>/<family>.json: SR/SPL/DTS mean and std per row (DVC metrics)")
     t.add_argument("--plots-dir", type=Path, help="also write <dir>/<family>/<row>.csv: learning curves averaged over seeds (DVC plots)")
     t.set_defaults(func=cmd_tables)
+
+    c = sub.add_parser("paper-claims", help="which of the paper's claims the tables support: claims.md and claims.json")
+    c.add_argument("--profile", default="demo", help="reports/<profile>/ holds the tables and gets the report (default demo)")
+    c.add_argument("--tables", type=Path, help="folder of the table CSVs (default reports/<profile>/tables)")
+    c.add_argument("--out", type=Path, help="folder for claims.md and claims.json (default reports/<profile>)")
+    c.set_defaults(func=cmd_paper_claims)
 
     w = sub.add_parser("sweep", help="Optuna over a spec's searchable hyperparameters (val SR)")
     w.add_argument("file")
