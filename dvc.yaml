@@ -180,3 +180,25 @@ stages:
           cache: false
       - reports/${profile}/claims.json:
           cache: false
+  # The paper's Figure 3 from the same runs (akgvp/harness/figure3_report.py): AKGVP-CI, AKGVP-Base,
+  # L-sTDE and Baseline at the spec's first seed, the first kitchen / living-room / bedroom episode
+  # of Table I's test list (figure3.png) and of Table II's zero-shot list (figure3-zeroshot.png),
+  # the episodes every run recorded to Rerun in MLflow. Reads the run folders and mlflow.db of the
+  # family stages; their summaries (runs/<family>.json) change whenever a run does.
+  figure3:
+    cmd: >-
+      akgvp figure3-report experiments/main.yaml experiments/zeroshot.yaml --profile ${profile} --world ${world}
+      --weights ${weights} --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
+      --out reports/${profile}
+    params: [encoder_scale, detector]
+    deps:
+      - reports/${profile}/runs/main.json
+      - reports/${profile}/runs/zeroshot.json
+      - akgvp/harness/figure3_report.py
+      - akgvp/harness/recordings.py
+      - akgvp/viz/figure3.py
+    outs:
+      - reports/${profile}/figure3.png:
+          cache: false
+      - reports/${profile}/figure3-zeroshot.png:
+          cache: false

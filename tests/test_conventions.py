@@ -314,13 +314,13 @@ def test_tiny_variants_are_wired_distinctly_and_finished_runs_keep_one_copy(tiny
         assert not (run_dir / "checkpoints" / "last.pt").exists()  # dropped once FINISHED
         best = load_checkpoint(resolve_checkpoint(run_dir / "checkpoints" / "best.pt"))
         assert best["optimizer"] is None and best["model"]  # weights only; last.pt kept the optimiser
-        # every evaluated run logs the recording of the fixed episodes 0, 3, 7 of its list
+        # every evaluated run logs the recording of Figure 3's episodes of its list
         arts = [a.path for a in t.client.list_artifacts(o.run_id, "rerun")]
-        assert arts == ["rerun/test-ep0-3-7.rrd"], arts
-    rrd = t.client.download_artifacts(out[-1].run_id, "rerun/test-ep0-3-7.rrd", str(tmp_path))
+        assert arts == ["rerun/test-ep0-8-16.rrd"], arts  # Figure 3's rule: the first of 3 room types, 8 per type
+    rrd = t.client.download_artifacts(out[-1].run_id, "rerun/test-ep0-8-16.rrd", str(tmp_path))
     printed = subprocess.run([shutil.which("rerun") or str(Path(sys.executable).with_name("rerun")), "rrd", "print", rrd],
                              capture_output=True, text=True, check=True).stdout
-    assert all(f"ep{e:04d}/" in printed for e in (0, 3, 7)), printed[:500]
+    assert all(f"ep{e:04d}/" in printed for e in (0, 8, 16)), printed[:500]
 
 
 def test_map_labels_do_not_overlap_and_the_target_keeps_its_label():

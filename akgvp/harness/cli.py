@@ -110,6 +110,18 @@ def cmd_paper_claims(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_figure3_report(args: argparse.Namespace) -> int:
+    from .figure3_report import write_family
+    from .tracking import default_tracking_uri
+
+    uri = default_tracking_uri(args.tracking_uri)
+    for path in args.files:
+        spec, jobs = load(path, args)
+        png, rrd = write_family(spec, jobs, uri, args.runs_root, args.out or Path("reports") / spec.profile, dpi=args.dpi)
+        print(f"wrote {png}; its episodes side by side: rerun {rrd}")
+    return 0
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import sweep
 
@@ -157,6 +169,15 @@ def register(sub) -> None:
     c.add_argument("--tables", type=Path, help="folder of the table CSVs (default reports/<profile>/tables)")
     c.add_argument("--out", type=Path, help="folder for claims.md and claims.json (default reports/<profile>)")
     c.set_defaults(func=cmd_paper_claims)
+
+    f = sub.add_parser("figure3-report", help="the paper's Figure 3 from the tables' runs (four navigators, episodes by a fixed rule)")
+    f.add_argument("files", nargs="*", default=["experiments/main.yaml", "experiments/zeroshot.yaml"],
+                   help="specs whose runs are drawn (default: Table I's and Table II's)")
+    _matrix_args(f)
+    f.add_argument("--runs-root", type=Path, default=Path("runs"), help="where `akgvp run` put the run folders (default runs)")
+    f.add_argument("--out", type=Path, help="folder of figure3.png / figure3-zeroshot.png (default reports/<profile>)")
+    f.add_argument("--dpi", type=int, default=110, help="PNG resolution (default 110)")
+    f.set_defaults(func=cmd_figure3_report)
 
     w = sub.add_parser("sweep", help="Optuna over a spec's searchable hyperparameters (val SR)")
     w.add_argument("file")
