@@ -37,6 +37,11 @@ class Profile:
     #: Default M, K-means zones per room of the knowledge graphs (``akgvp graph build --zones auto``):
     #: HOZ's 8, but 4 for the tiny profile, whose rooms hold fewer than 8 positions.
     zones: int = 8
+    #: Evaluation step limits ``(other rooms, living rooms)``, the specs' ``eval.max_steps`` /
+    #: ``eval.max_steps_living_room`` (:func:`akgvp.spec.resolve`, layer "world / profile"). The
+    #: papers' 100 / 200 are for the public data's 0.25 m grid; on a 0.5 m grid one step covers
+    #: twice the distance, so the same limits let a walker cover a room twice as easily.
+    eval_steps: tuple[int, int] = (100, 200)
 
     def scenes(self, split: str, room_types: tuple[str, ...] = ROOM_TYPES) -> list[str]:
         """Scene names of ``split`` ("train" | "val" | "test"), room types in order."""
@@ -62,6 +67,10 @@ PROFILES: dict[str, Profile] = {
         name="demo", train=tuple(range(1, 9)), val=(21, 23), test=(22, 24), grid_size=0.5,
         image_size=224, room_scale=1.0, encoder_scale="full", test_episodes_per_type=250,
         val_episodes_per_type=50,
+        # 0.5 m grid: the papers' 100 / 200 evaluation steps (0.25 m grid) scaled to the grid, the
+        # same distance per episode. With 100 / 200, "Random walk + Done gate" on the oracle
+        # detector reached 69.3 % test SR, more than half of every row's (issue 19, item 4).
+        eval_steps=(50, 100),
     ),
     "paper-size": Profile(
         name="paper-size", train=tuple(range(1, 21)), val=(21, 23, 25, 27, 29),

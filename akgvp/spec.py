@@ -3,7 +3,8 @@
 A spec is composed by reference + overrides, never by deep inheritance::
 
     RunConfig defaults  <- base (a RunConfig YAML named by the spec)  <- spec.defaults
-      <- world / profile  <- budget[profile]  <- variant.overrides  <- variant.budget[profile]
+      <- world / profile (+ the profile's eval step limits)  <- budget[profile]  <- variant.overrides
+      <- variant.budget[profile]
       <- encoder weights  <- seed
 
 Every layer is validated by :meth:`RunConfig.model_validate` as it is applied, so an error names
@@ -262,7 +263,9 @@ def resolve(spec: ExperimentSpec, spec_path: str | Path, variant: Variant, seed:
     i = spec.variants.index(variant)
     acc = _apply(spec_path, "base", {}, _base_layer(spec, spec_path))
     acc = _apply(spec_path, "defaults", acc, spec.defaults)
-    acc = _apply(spec_path, "world", acc, {"world": spec.world, "profile": spec.profile})
+    steps, living = PROFILES[spec.profile].eval_steps  # the profile's limits, scaled to its grid
+    acc = _apply(spec_path, "world", acc, {"world": spec.world, "profile": spec.profile,
+                                           "eval": {"max_steps": steps, "max_steps_living_room": living}})
     acc = _apply(spec_path, f"budget.{spec.profile}", acc, spec.budget.get(spec.profile, {}))
     acc = _apply(spec_path, f"variants[{i}].overrides", acc, variant.overrides)
     acc = _apply(spec_path, f"variants[{i}].budget.{spec.profile}", acc, variant.budget.get(spec.profile, {}))
