@@ -155,7 +155,7 @@ def register(sub) -> None:
     f = sub.add_parser("figure3", help="the paper's Figure 3: trajectories of several runs on the same test episodes (PNG)")
     f.add_argument("runs", nargs="+", metavar="RUN_OR_CHECKPOINT")
     _common(f)
-    f.add_argument("--out", default="reports/figure3.png", help="output PNG (default reports/figure3.png)")
+    f.add_argument("--out", default="figure3.png", help="output PNG (default ./figure3.png; the pipeline's is reports/<profile>/figure3.png, `akgvp figure3-report`)")
     f.add_argument("--rrd", default=None, help="also write the side-by-side Rerun recording here")
     f.add_argument("--dpi", type=int, default=150, help="PNG resolution (default 150)")
     f.set_defaults(func=cmd_figure3)
