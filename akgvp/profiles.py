@@ -70,6 +70,8 @@ PROFILES: dict[str, Profile] = {
         # 0.5 m grid: the papers' 100 / 200 evaluation steps (0.25 m grid) scaled to the grid, the
         # same distance per episode. With 100 / 200, "Random walk + Done gate" on the oracle
         # detector reached 69.3 % test SR, more than half of every row's (issue 19, item 4).
+        # Training episodes keep the released code's 30 steps (TrainConfig.max_episode_steps): a
+        # learning knob of a budget ~5,000x smaller than the paper's, not what the tables measure.
         eval_steps=(50, 100),
     ),
     "paper-size": Profile(
