@@ -34,13 +34,17 @@ def figure3_episodes(scenes: list[str]) -> tuple[int, ...]:
 
 
 def record_episodes(cfg: RunConfig) -> tuple[int, ...]:
-    """:func:`figure3_episodes` of ``cfg``'s evaluation list (empty when the list file is absent:
-    the evaluation then reports the missing file itself)."""
+    """:func:`figure3_episodes` of ``cfg``'s evaluation list (empty when the list is absent or not
+    a list of episodes: the evaluation, which opens the same file, then reports it itself)."""
     from ..envs.episodes import SPLIT_FILES, load_episodes
+    from ..errors import InputError
     from ..rl.context import run_paths
 
     file = Path(run_paths(cfg).episodes) / SPLIT_FILES[cfg.eval.episodes]
-    return figure3_episodes([e.scene for e in load_episodes(file)]) if file.is_file() else ()
+    try:
+        return figure3_episodes([e.scene for e in load_episodes(file)]) if file.is_file() else ()
+    except InputError:
+        return ()
 
 
 def recording_path(cfg: RunConfig, eval_dir: Path, episodes: tuple[int, ...]) -> Path:
