@@ -34,6 +34,7 @@ def test_figure3_stage_draws_the_tables_runs_and_logs_their_recordings(tiny_data
     out = tmp_path / "reports"
     assert main(["figure3-report", *specs, *common, "--runs-root", str(runs), "--out", str(out), "--dpi", "40"]) == 0
     printed = capsys.readouterr().out
+    assert printed.count("replayed alone took the actions each run's evaluation counted") == 2, printed
     for name in ("figure3.png", "figure3-zeroshot.png"):
         with Image.open(out / name) as im:
             assert im.width > im.height > 100  # four columns, three episode rows
@@ -44,6 +45,15 @@ def test_figure3_stage_draws_the_tables_runs_and_logs_their_recordings(tiny_data
     assert arts == ["rerun/figure3", "rerun/test-ep0-8-16.rrd"], arts
     assert [a.path for a in t.client.list_artifacts(ci.info.run_id, "rerun/figure3")] == ["rerun/figure3/tiny-main.rrd"]
     assert "rerun " in printed and (runs / "figure3" / "tiny-zeroshot.rrd").is_file()
+    # a run's counted actions that the replay does not reproduce: the whole list is evaluated instead
+    csv = runs / "zeroshot" / "baseline"
+    csv = next(csv.glob("seed0-*")) / "eval" / "episodes.csv"
+    lines = csv.read_text().splitlines()
+    first = lines[1].split(",")
+    first[4] = "9 9 9"  # episode 0's actions
+    csv.write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+    assert main(["figure3-report", specs[1], *common, "--runs-root", str(runs), "--out", str(out), "--dpi", "40"]) == 0
+    assert "evaluating the whole list" in capsys.readouterr().out
     # a missing run is named, exit 2
     shutil.rmtree(runs / "zeroshot" / "l-stde")
     assert main(["figure3-report", specs[1], *common, "--runs-root", str(runs), "--out", str(out)]) == 2

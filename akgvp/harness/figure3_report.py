@@ -76,6 +76,21 @@ def _resolve(shown: list[Shown], runs_root: Path):
     return runs
 
 
+def replayed_as_counted(groups, run_dirs: list[Path]) -> bool:
+    """Whether every replayed trace took the actions the run's own evaluation counted
+    (``<run>/eval/episodes.csv``); False when a CSV is missing."""
+    import csv
+
+    counted = {}
+    for folder, label in zip(run_dirs, FIGURE3_ROWS.values(), strict=True):
+        file = folder / "eval" / "episodes.csv"
+        if not file.is_file():
+            return False
+        with file.open() as f:
+            counted[label] = {int(r["episode"]): r["actions"] for r in csv.DictReader(f)}
+    return all(" ".join(map(str, tr.actions)) == counted[label].get(g.episode) for g in groups for label, tr in g.traces.items())
+
+
 def header(spec: ExperimentSpec, shown: list[Shown], episodes: tuple[int, ...], what: str) -> str:
     """The figure's provenance header: what, the rule, episodes, the runs' commit, weights, detector, budgets."""
     from ..rl.context import encoder_tag
@@ -102,7 +117,12 @@ def write_family(spec: ExperimentSpec, jobs: list[RunJob], uri: str, runs_root: 
     episodes = record_episodes(runs[0].cfg)
     if not episodes:
         raise InputError(runs[0].cfg.eval.episodes, "episodes", "an evaluation list with kitchen, living-room or bedroom episodes", "none")
-    groups = collect_groups(runs, list(episodes), None)
+    groups = collect_groups(runs, list(episodes), None, only=True)  # the chosen episodes alone: seconds, not minutes
+    if replayed_as_counted(groups, [s.job.run_dir(runs_root) for s in shown]):
+        print(f"{spec.family}: episodes {list(episodes)} replayed alone took the actions each run's evaluation counted")
+    else:
+        print(f"{spec.family}: a replayed episode differs from its run's episodes.csv: evaluating the whole list")
+        groups = collect_groups(runs, list(episodes), None)  # the whole list, exactly as the run's evaluation
     png = write_figure3(out_dir / name, groups, [r.label for r in runs], dpi=dpi, provenance=header(spec, shown, episodes, what))
     rrd = runs_root / "figure3" / f"{spec.profile}-{spec.family}.rrd"
     _record(rrd, groups, 75)

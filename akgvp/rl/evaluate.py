@@ -59,8 +59,9 @@ class EvalResult:
 class _Slot:
     """What one env slot accumulates for its current episode."""
 
-    def __init__(self, episode: int, start_state: int, noise: np.ndarray | None, record: bool):
+    def __init__(self, episode: int, start_state: int, noise: np.ndarray | None, record: bool, index: int | None = None):
         self.episode, self.noise, self.record = episode, noise, record
+        self.index = episode if index is None else index  # the episode's index in the fixed list
         self.states, self.actions = [start_state], []
         self.probs, self.values, self.rewards, self.zones = [], [], [], []
 
@@ -86,10 +87,12 @@ def _zone(info: dict | None, key: str, i: int) -> int:
 
 def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: EvalConfig, *, seed: int = 0,
                  record: list[int] | None = None, bf16: bool = False, navigator: str = "",
-                 tde: list[np.ndarray] | None = None) -> tuple[list[dict], list[EpisodeTrace]]:
+                 tde: list[np.ndarray] | None = None, ids: list[int] | None = None) -> tuple[list[dict], list[EpisodeTrace]]:
     """Run every episode once; returns per-episode rows (in list order) and traces of ``record``.
     With ``tde`` (a list), the navigator's per-step ``info["tde_scale"]`` of the active rows is
-    appended to it."""
+    appended to it. ``ids``: each episode's index in the fixed list when ``episodes`` is a part of
+    it (default 0..n-1); the noise, ``record`` and the rows' ``episode`` use it, so a part replays
+    those episodes of the full list."""
     was_training = model.training
     model.eval()
     torch.manual_seed(seed)
@@ -103,9 +106,9 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
 
     def open_slot(i: int) -> None:
         e = int(env.episode_id[i])
-        ep = episodes[e]
-        noise = None if ec.greedy else rng(seed, "eval", ep.scene, ep.target, ep.start, e).gumbel(size=(horizon, 6))
-        slots[i] = _Slot(e, world.local(int(obs.state[i]))[1], noise, e in record_set)
+        ep, index = episodes[e], (ids[e] if ids is not None else e)
+        noise = None if ec.greedy else rng(seed, "eval", ep.scene, ep.target, ep.start, index).gumbel(size=(horizon, 6))
+        slots[i] = _Slot(e, world.local(int(obs.state[i]))[1], noise, index in record_set, index)
 
     for i in np.flatnonzero(obs.active):
         open_slot(int(i))
@@ -165,7 +168,7 @@ def _advance(slot: _Slot, action: int, local_state: int, probs: np.ndarray, out,
 
 def _row(slot: _Slot, ep, info: dict, i: int) -> dict:
     return {
-        "episode": slot.episode, "scene": ep.scene, "target": ep.target, "start": ep.start,
+        "episode": slot.index, "scene": ep.scene, "target": ep.target, "start": ep.start,
         "actions": " ".join(map(str, slot.actions)), "success": bool(info["success"][i]),
         "L": int(info["length"][i]), "L*": int(info["shortest"][i]) + 1, "shortest_moves": int(info["shortest"][i]),
         "final_distance": float(info["final_distance"][i]),
@@ -180,7 +183,7 @@ def _trace(slot: _Slot, ep, success: bool, navigator: str) -> EpisodeTrace:
         probs=np.array(slot.probs, dtype=np.float32).reshape(-1, 6), values=np.array(slot.values, dtype=np.float32),
         rewards=np.array(slot.rewards, dtype=np.float32), success=success, navigator=navigator,
         current_zone=zones[:, 0] if has_zones else None, subgoal_zone=zones[:, 1] if has_zones else None,
-        target_zone=int(zones[0, 2]) if has_zones else None, extra={"episode": slot.episode},
+        target_zone=int(zones[0, 2]) if has_zones else None, extra={"episode": slot.index},
     )
 
 
@@ -206,11 +209,12 @@ def write_csv(path: Path, rows: list[dict]) -> Path:
 
 
 def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None,
-             threads: int | None = None) -> EvalResult:
+             threads: int | None = None, only: list[int] | None = None) -> EvalResult:
     """Evaluate ``checkpoint`` on ``cfg.eval.episodes``; writes ``episodes.csv`` and ``metrics.json``
     under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers, whatever
     the torch thread count (``threads``; default: every CPU that other work leaves free,
-    :func:`akgvp.rl.layout.eval_threads`)."""
+    :func:`akgvp.rl.layout.eval_threads`). ``only``: just these indices of the list, each with its
+    own noise (the metrics are then of those episodes alone; ``akgvp.viz``'s replays)."""
     from .context import open_episodes, open_training
 
     ckpt = load_checkpoint(checkpoint)
@@ -218,11 +222,15 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     load_model_state(model, ckpt, checkpoint, cfg.navigator.name)
     model.to(resolve_device(cfg.train.device))
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
+    ids = None
+    if only is not None:
+        ids = sorted(set(only))
+        episodes = [episodes[i] for i in ids]
     tde: list[np.ndarray] = []
     threads, why = (threads, f"{threads} torch thread(s), as asked") if threads else eval_threads(os.cpu_count() or 1)
     with torch_threads(threads):
         rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
-                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde)
+                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde, ids=ids)
     metrics = metrics_of(rows, cfg.eval.proximity_success)
     out_dir = Path(out_dir)
     scale = np.concatenate(tde) if tde else np.zeros(0, np.float32)

@@ -44,8 +44,9 @@ def _check_episodes(episodes: list[int]) -> list[int]:
     return list(dict.fromkeys(episodes))
 
 
-def collect_groups(runs: list[Run], episodes: list[int], split: str | None) -> list[EpisodeGroup]:
-    """Evaluate every run (progress bar) and group the chosen episodes' traces per episode."""
+def collect_groups(runs: list[Run], episodes: list[int], split: str | None, only: bool = False) -> list[EpisodeGroup]:
+    """Evaluate every run (progress bar; ``only``: on the chosen episodes alone) and group the
+    chosen episodes' traces per episode."""
     from rich.progress import Progress
 
     from .compare import EpisodeGroup
@@ -56,7 +57,7 @@ def collect_groups(runs: list[Run], episodes: list[int], split: str | None) -> l
         task = bar.add_task("evaluating runs", total=len(runs))
         for r in runs:
             bar.update(task, description=f"evaluating {r.label}")
-            per_run[r.label] = run_traces(r, episodes, Path(tmp) / r.label, split)
+            per_run[r.label] = run_traces(r, episodes, Path(tmp) / r.label, split, only)
             bar.advance(task)
     first = per_run[runs[0].label]
     contexts = episode_contexts(runs[0].cfg, [first[e].scene for e in episodes])

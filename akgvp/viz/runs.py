@@ -88,9 +88,12 @@ def resolve_run(path: str | Path, config: str | Path | None = None, label: str |
     return Run(ckpt, cfg, label or cfg.navigator.name)
 
 
-def run_traces(run: Run, episodes: list[int], out_dir: Path, split: str | None = None) -> dict[int, EpisodeTrace]:
+def run_traces(run: Run, episodes: list[int], out_dir: Path, split: str | None = None,
+               only: bool = False) -> dict[int, EpisodeTrace]:
     """Evaluate ``run`` on its fixed list (``split`` or its config's) and keep the chosen episodes'
-    traces, keyed by episode index. Writes the evaluation's CSV and metrics under ``out_dir``."""
+    traces, keyed by episode index. Writes the evaluation's CSV and metrics under ``out_dir``.
+    ``only``: evaluate just the chosen episodes (each with its own per-episode noise, as in the
+    full list; check the actions against the run's ``episodes.csv`` where it matters)."""
     from ..envs.episodes import SPLIT_FILES, load_episodes
     from ..rl.context import run_paths
     from ..rl.evaluate import evaluate
@@ -100,7 +103,7 @@ def run_traces(run: Run, episodes: list[int], out_dir: Path, split: str | None =
     bad = sorted(e for e in episodes if not 0 <= e < n)
     if bad:
         raise InputError(None, "--episodes", f"indices in the {cfg.eval.episodes} list (0..{n - 1})", bad)
-    result = evaluate(run.checkpoint, cfg, out_dir, record=list(episodes))
+    result = evaluate(run.checkpoint, cfg, out_dir, record=list(episodes), only=list(episodes) if only else None)
     traces = {int(tr.extra["episode"]): tr for tr in result.traces}
     for tr in traces.values():
         tr.navigator = tr.navigator or cfg.navigator.name
