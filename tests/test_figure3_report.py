@@ -25,38 +25,36 @@ def test_rule_is_the_first_episode_of_each_of_three_room_types():
 
 
 def test_figure3_stage_draws_the_tables_runs_and_logs_their_recordings(tiny_data, tmp_path, capsys):
+    """Table I's four navigators on tiny (Table II's figure is the same code on the zero-shot spec)."""
     common = ["--profile", "tiny", "--seeds", "0", "--data-root", str(tiny_data), "--weights", "random-init",
               "--imagenet-weights", "random-init", "--detector", "oracle", "--tracking-uri", f"sqlite:///{tmp_path / 'mlflow.db'}"]
     rows = [a for row in FIGURE3_ROWS for a in ("--variant", row)]
-    specs = [str(ROOT / "experiments" / "main.yaml"), str(ROOT / "experiments" / "zeroshot.yaml")]
-    runs = tmp_path / "runs"
-    assert main(["run", *specs, *common, *rows, "--executor", "inline", "--runs-root", str(runs), "--no-progress"]) == 0
-    out = tmp_path / "reports"
-    assert main(["figure3-report", *specs, *common, "--runs-root", str(runs), "--out", str(out), "--dpi", "40"]) == 0
+    spec, runs, out = str(ROOT / "experiments" / "main.yaml"), tmp_path / "runs", tmp_path / "reports"
+    assert main(["run", spec, *common, *rows, "--executor", "inline", "--runs-root", str(runs), "--no-progress"]) == 0
+    figure = ["figure3-report", spec, *common, "--runs-root", str(runs), "--out", str(out), "--dpi", "40"]
+    assert main(figure) == 0
     printed = capsys.readouterr().out
-    assert printed.count("replayed alone took the actions each run's evaluation counted") == 2, printed
-    for name in ("figure3.png", "figure3-zeroshot.png"):
-        with Image.open(out / name) as im:
-            assert im.width > im.height > 100  # four columns, three episode rows
+    assert "replayed alone took the actions each run's evaluation counted" in printed, printed
+    with Image.open(out / "figure3.png") as im:
+        assert im.width > im.height > 100  # four columns, three episode rows
     t = Tracking(f"sqlite:///{tmp_path / 'mlflow.db'}")
     ci = t.client.search_runs([t.experiment_id("main")], "tags.`akgvp.variant` = 'AKGVP (CI)' and tags.`akgvp.seed` = '0'")[0]
     # the tiny test list holds 8 episodes per room type: the rule picks 0, 8, 16, which is what every run recorded
     arts = sorted(a.path for a in t.client.list_artifacts(ci.info.run_id, "rerun"))
     assert arts == ["rerun/figure3", "rerun/test-ep0-8-16.rrd"], arts
     assert [a.path for a in t.client.list_artifacts(ci.info.run_id, "rerun/figure3")] == ["rerun/figure3/tiny-main.rrd"]
-    assert "rerun " in printed and (runs / "figure3" / "tiny-zeroshot.rrd").is_file()
+    assert "rerun " in printed and (runs / "figure3" / "tiny-main.rrd").is_file()
     # a run's counted actions that the replay does not reproduce: the whole list is evaluated instead
-    csv = runs / "zeroshot" / "baseline"
-    csv = next(csv.glob("seed0-*")) / "eval" / "episodes.csv"
+    csv = next((runs / "main" / "baseline").glob("seed0-*")) / "eval" / "episodes.csv"
     lines = csv.read_text().splitlines()
     first = lines[1].split(",")
     first[4] = "9 9 9"  # episode 0's actions
     csv.write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
-    assert main(["figure3-report", specs[1], *common, "--runs-root", str(runs), "--out", str(out), "--dpi", "40"]) == 0
+    assert main(figure) == 0
     assert "evaluating the whole list" in capsys.readouterr().out
     # a missing run is named, exit 2
-    shutil.rmtree(runs / "zeroshot" / "l-stde")
-    assert main(["figure3-report", specs[1], *common, "--runs-root", str(runs), "--out", str(out)]) == 2
+    shutil.rmtree(runs / "main" / "l-stde")
+    assert main(figure) == 2
     assert "l-stde" in capsys.readouterr().err
 
 

@@ -63,13 +63,21 @@ def shown_runs(spec: ExperimentSpec, jobs: list[RunJob], uri: str) -> list[Shown
     return out
 
 
+def run_folder(job: RunJob, runs_root: Path) -> Path:
+    """The job's folder, or the folder of the family the runner reused its digest from."""
+    own = job.run_dir(runs_root)
+    if own.is_dir():
+        return own
+    return next(iter(sorted(Path(runs_root).glob(f"*/*/{own.name}"))), own)
+
+
 def _resolve(shown: list[Shown], runs_root: Path):
     from ..rl.checkpoint import resolve_checkpoint
     from ..viz.runs import Run
 
     runs = []
     for s in shown:
-        folder = s.job.run_dir(runs_root)
+        folder = run_folder(s.job, runs_root)
         if not folder.is_dir():
             raise InputError(folder, "run folder", f"the folder of {s.job.run_name} (is --runs-root the family stage's?)", "missing")
         runs.append(Run(resolve_checkpoint(folder / "checkpoints" / "best.pt"), s.job.cfg, FIGURE3_ROWS[s.job.variant]))
@@ -118,7 +126,7 @@ def write_family(spec: ExperimentSpec, jobs: list[RunJob], uri: str, runs_root: 
     if not episodes:
         raise InputError(runs[0].cfg.eval.episodes, "episodes", "an evaluation list with kitchen, living-room or bedroom episodes", "none")
     groups = collect_groups(runs, list(episodes), None, only=True)  # the chosen episodes alone: seconds, not minutes
-    if replayed_as_counted(groups, [s.job.run_dir(runs_root) for s in shown]):
+    if replayed_as_counted(groups, [run_folder(s.job, runs_root) for s in shown]):
         print(f"{spec.family}: episodes {list(episodes)} replayed alone took the actions each run's evaluation counted")
     else:
         print(f"{spec.family}: a replayed episode differs from its run's episodes.csv: evaluating the whole list")
