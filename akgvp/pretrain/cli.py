@@ -8,7 +8,11 @@ from pathlib import Path
 
 #: Steps and batch of each pre-training per profile (tiny: the tests, seconds).
 STEPS = {"tiny": {"clip": 12, "imagenet": 12, "detector": 12},
-         "demo": {"clip": 300, "imagenet": 150, "detector": 300}}
+         "demo": {"clip": 300, "imagenet": 150, "detector": 800}}
+#: AdamW learning rate of each pre-training. The detector's 2e-3 and 800 demo steps: its held-out
+#: corpus scenes' mean AP rose from 0.555 (300 steps, 1e-3) to 0.641 (600, 1e-3) and 0.683 (600,
+#: 2e-3, a 128-px variant); it underfits at 300 (training-frame AP of Bowl 0.28). docs/encoders.md.
+LR = {"clip": 1e-3, "imagenet": 1e-3, "detector": 2e-3}
 BATCH = {"tiny": 64, "demo": 128}
 FULL_STEPS, FULL_BATCH = {"clip": 5000, "imagenet": 5000, "detector": 5000}, 256
 WEIGHT_NAMES = {"clip": "clip-rn50", "imagenet": "imagenet-rn50", "detector": "detector"}
@@ -32,7 +36,7 @@ def register(sub) -> None:
         _world_args(q)
         q.add_argument("--steps", type=int, default=None, help="optimisation steps (default: the profile's)")
         q.add_argument("--batch", type=int, default=None, help="frames per step (default: the profile's)")
-        q.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate (default 1e-3)")
+        q.add_argument("--lr", type=float, default=LR[kind], help=f"AdamW learning rate (default {LR[kind]:g})")
         q.add_argument("--seed", type=int, default=0, help="batch-order seed")
         q.add_argument("--out", default=None, help=f"weights file (default <data>/<world>/<profile>/pretrained/{WEIGHT_NAMES[kind]}[-tiny].pt)")
         q.add_argument("--threads", type=int, default=None, help="torch threads (default: a start-up probe of 1 vs all cores)")

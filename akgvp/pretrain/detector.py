@@ -41,6 +41,7 @@ class DetectorNet(nn.Module):
 
         with seeded_init():
             self.net = ResNet(Bottleneck, [1, 1, 1, 1], width_per_group=16, num_classes=2 * C)
+        self.net.to(memory_format=torch.channels_last)  # ~1.4x faster convolutions on the CPU (oneDNN)
         self.prep = ImageTrunk(nn.Identity(), input_size, MEAN, STD)
         self.input_size = int(input_size)
 
@@ -48,7 +49,7 @@ class DetectorNet(nn.Module):
         x = self.prep.preprocess(frames)
         if flip is not None and bool(flip.any()):
             x[flip] = x[flip].flip(-1)
-        return self.net(x)
+        return self.net(x.contiguous(memory_format=torch.channels_last))
 
     @torch.inference_mode()
     def confidences(self, frames: np.ndarray, batch: int = 256) -> np.ndarray:
