@@ -261,9 +261,29 @@ def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
            "encoders": {"clip-rn50-tiny@random-init": {"weights_stamp": "random-init",
                                                         "probe_auc": {"mean": 0.9, "min": 0.8, "n": 3, "per_category": {}},
                                                         "retrieval_ap": {"mean": 0.1, "min": 0.0, "n": 3, "per_category": {}}}}}
+    name = next(iter(d["per_category"]))
+    rep["object_size"] = {"per_category": {name: 0.01}}
     md = render_markdown(rep)
-    assert "| `clip-rn50-tiny@random-init` | **RANDOM-INIT** (no pretraining) | 0.900 (0.800, 3) | 0.100 (0.000, 3) |" in md
-    assert d["stamp"] in md
+    assert "| `clip-rn50-tiny@random-init` | **RANDOM-INIT** (no pretraining) | 0.900 (0.800, 3) | – | 0.100 (0.000, 3) |" in md
+    assert d["stamp"] in md and f"| {name} | {d['per_category'][name]['positives']} | 1.00 % (41 px) |" in md  # 64 px input
+
+
+def test_object_sizes_and_their_rank_correlation_with_a_score():
+    from akgvp.constants import CATEGORIES
+    from akgvp.pretrain.report import object_sizes, size_correlation
+
+    areas = np.zeros((10, 22), np.float32)
+    near = np.zeros((10, 22), bool)
+    areas[:, 0], near[:, 0] = np.arange(10) / 100, True          # median of 0..0.09 over all 10 rows
+    areas[:6, 1], near[:6, 1] = 0.5, True
+    areas[6:, 1] = 0.9                                             # in view but not near: not counted
+    near[:3, 2] = True                                             # fewer than 5 positives: left out
+    sizes = object_sizes(areas, near)
+    assert sizes == pytest.approx({CATEGORIES[0]: 0.045, CATEGORIES[1]: 0.5})
+    sizes[CATEGORIES[2]] = 0.2
+    assert size_correlation({CATEGORIES[0]: 0.1, CATEGORIES[1]: 0.9, CATEGORIES[2]: 0.5}, sizes) == pytest.approx(1.0)
+    assert size_correlation({CATEGORIES[0]: 0.9, CATEGORIES[1]: 0.1, CATEGORIES[2]: 0.5}, sizes) == pytest.approx(-1.0)
+    assert size_correlation({CATEGORIES[0]: 0.9}, sizes) is None
 
 
 @pytest.mark.slow
@@ -301,3 +321,20 @@ def test_default_perception_path_end_to_end(tiny_data, tmp_path, monkeypatch):
     assert main(["tables", spec, "--profile", "tiny", "--tracking-uri", uri, "--out", str(tmp_path / "t")]) == 0
     md = (tmp_path / "t" / "tableI-main.md").read_text()
     assert "learned (pre-trained in-world" in md and "the oracle (ground truth) in 'AKGVP (CI), oracle detector'" in md
+
+
+def test_joint_logistic_probe_matches_scikit_learn_per_category():
+    """fit_logistic solves K separate LogisticRegression(C) problems at once: same minimiser."""
+    from sklearn.linear_model import LogisticRegression
+
+    from akgvp.pretrain.report import fit_logistic
+
+    g = np.random.default_rng(0)
+    x = g.standard_normal((400, 30)).astype(np.float32)
+    y = np.stack([x[:, 0] + 0.5 * g.standard_normal(400) > 0.8, x[:, 1] - x[:, 2] > 0.3, g.random(400) < 0.1], 1)
+    w, b = fit_logistic(x, y, c=0.05)
+    for k in range(y.shape[1]):
+        ref = LogisticRegression(C=0.05, max_iter=2000, tol=1e-8).fit(x, y[:, k])
+        assert np.allclose(w[:, k], ref.coef_[0], atol=2e-4) and abs(b[k] - ref.intercept_[0]) < 2e-4
+    w2, _ = fit_logistic(x, y, c=1.0)  # weaker regularisation: larger weights (the C is used)
+    assert np.abs(w2).sum() > 1.5 * np.abs(w).sum()

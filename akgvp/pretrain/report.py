@@ -24,21 +24,48 @@ from ..constants import CATEGORIES
 MIN_POS = 20
 
 
+def fit_logistic(x: np.ndarray, y: np.ndarray, c: float = 0.05, max_iter: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """One L2-regularised logistic regression per column of ``y (N, K)`` on ``x (N, F)``, all at once:
+    ``(W (F, K), b (K,))`` minimising, per column, scikit-learn's ``LogisticRegression(C=c)``
+    objective ``0.5 |w|^2 + c * sum_i logloss_i`` (intercept not penalised). The columns' problems
+    are separate, so their sum has the same minimiser; torch's L-BFGS solves it with one
+    ``(N, F) @ (F, K)`` matmul per step instead of K matrix-vector passes per step
+    (tests/test_pretrain.py checks it against scikit-learn)."""
+    import torch
+    import torch.nn.functional as F
+
+    xt, yt = torch.from_numpy(np.ascontiguousarray(x, np.float32)), torch.from_numpy(np.asarray(y, np.float32))
+    w = torch.zeros(xt.shape[1], yt.shape[1], requires_grad=True)
+    b = torch.zeros(yt.shape[1], requires_grad=True)
+    opt = torch.optim.LBFGS([w, b], lr=1, max_iter=max_iter, history_size=20, tolerance_grad=1e-7,
+                            tolerance_change=1e-12, line_search_fn="strong_wolfe")
+    scale = 1.0 / (c * len(xt))  # the objective divided by c * N: the same minimiser, O(1) values
+
+    def closure():
+        opt.zero_grad()
+        loss = F.binary_cross_entropy_with_logits(xt @ w + b, yt, reduction="sum") / len(xt) + 0.5 * scale * (w * w).sum()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    return w.detach().numpy(), b.detach().numpy()
+
+
 def probe(x_tr: np.ndarray, y_tr: np.ndarray, x_te: np.ndarray, y_te: np.ndarray, min_pos: int = MIN_POS) -> dict[str, float]:
     """Held-out ROC-AUC per category (name -> AUC) with enough positives in both splits: a
-    logistic regression (C 0.05) on standardised ``x`` ``(N, F)`` per category of ``y (N, 22)``."""
-    from sklearn.linear_model import LogisticRegression
+    logistic regression (C 0.05, :func:`fit_logistic`) on standardised ``x`` ``(N, F)`` per
+    category of ``y (N, 22)``."""
     from sklearn.metrics import roc_auc_score
 
     mu, sd = x_tr.mean(0), x_tr.std(0) + 1e-8
     x_tr, x_te = (x_tr - mu) / sd, (x_te - mu) / sd
-    aucs = {}
-    for c in range(y_tr.shape[1]):
-        if y_tr[:, c].sum() < min_pos or y_te[:, c].sum() < min_pos // 4 or y_te[:, c].all():
-            continue
-        m = LogisticRegression(C=0.05, max_iter=500).fit(x_tr, y_tr[:, c])
-        aucs[CATEGORIES[c]] = float(roc_auc_score(y_te[:, c], m.decision_function(x_te)))
-    return aucs
+    cats = [c for c in range(y_tr.shape[1])
+            if y_tr[:, c].sum() >= min_pos and y_te[:, c].sum() >= min_pos // 4 and not y_te[:, c].all()]
+    if not cats:
+        return {}
+    w, b = fit_logistic(x_tr, y_tr[:, cats])
+    scores = x_te @ w + b
+    return {CATEGORIES[c]: float(roc_auc_score(y_te[:, c], scores[:, j])) for j, c in enumerate(cats)}
 
 
 def per_category_ap(scores: np.ndarray, labels: np.ndarray, min_pos: int = 5) -> dict[str, float]:
@@ -58,10 +85,10 @@ def store_arrays(store_dir: Path, world) -> np.ndarray:
     return np.concatenate([np.asarray(store.scene(s.name).image, np.float32).reshape(-1, n) for s in world.scenes])
 
 
-def in_view_labels(world, profile) -> np.ndarray:
-    """``(N, 22)`` bool: the categories each state's frame shows at any distance (the corpus's
-    ``in_view`` rule, re-rendered with object ids); the scenes' own visibility must come out the
-    same, or the world was not built by this generator and seed."""
+def rendered_areas(world, profile) -> np.ndarray:
+    """``(N, 22)`` float32: the share of each state's frame showing each category at any distance
+    (the corpus's ``area``, re-rendered with object ids); the scenes' own visibility must come out
+    the same, or the world was not built by this generator and seed."""
     from ..errors import InputError
     from .corpus import label_scene
 
@@ -71,8 +98,32 @@ def in_view_labels(world, profile) -> np.ndarray:
         lab = label_scene(scene.name, profile, seed, 16)
         if lab["near"].shape != scene.category_visible.shape or not (lab["near"] == scene.category_visible).all():
             raise InputError(scene.path, "seed", f"a synthetic scene of generator seed {seed} (its visibility must re-render)", "another layout")
-        out.append(lab["in_view"])
+        out.append(lab["area"].astype(np.float32))
     return np.concatenate(out)
+
+
+def in_view_labels(world, profile) -> np.ndarray:
+    """``(N, 22)`` bool: the categories each state's frame shows at any distance (the corpus's
+    ``in_view`` rule: :func:`rendered_areas` >= ``MIN_AREA``)."""
+    from .corpus import MIN_AREA
+
+    return rendered_areas(world, profile) >= MIN_AREA
+
+
+def object_sizes(areas: np.ndarray, near: np.ndarray, min_pos: int = 5) -> dict[str, float]:
+    """Per category (name -> share of the frame): the median area of the category in the frames
+    where it is visible in the contract's sense (within 1.5 m), the size a detector must see."""
+    return {CATEGORIES[c]: float(np.median(areas[near[:, c], c])) for c in range(near.shape[1]) if near[:, c].sum() >= min_pos}
+
+
+def size_correlation(scores: dict[str, float], sizes: dict[str, float]) -> float | None:
+    """Spearman rank correlation between per-category scores (AP, AUC) and object sizes."""
+    from scipy.stats import spearmanr
+
+    common = sorted(set(scores) & set(sizes))
+    if len(common) < 3:
+        return None
+    return float(spearmanr([scores[c] for c in common], [sizes[c] for c in common]).statistic)
 
 
 def clip_retrieval(weights: str, scale: str, test_world, labels: np.ndarray, pretrained_dir: Path | None = None) -> dict[str, float]:
@@ -112,7 +163,7 @@ def detector_metrics(det, test_world) -> dict:
         per[name] = {"ap": ap[name], "precision": tp / max(int(pred[:, c].sum()), 1), "recall": tp / max(int(y[:, c].sum()), 1),
                      "threshold": float(det.thresholds[c]), "positives": int(y[:, c].sum())}
     mean = {k: float(np.mean([v[k] for v in per.values()])) for k in ("ap", "precision", "recall")} if per else {}
-    return {"stamp": det.stamp, "file": str(det.path), "per_category": per, **{f"{k}_mean": v for k, v in mean.items()}}
+    return {"stamp": det.stamp, "file": str(det.path), "input_size": int(det.net.input_size), "per_category": per, **{f"{k}_mean": v for k, v in mean.items()}}
 
 
 def _summary(values: dict[str, float]) -> dict:
@@ -134,19 +185,28 @@ def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=
                      "retrieval_ap": "in view at any distance (>= 0.1 % of the frame's pixels, renderer object ids)",
                      "detector": "contract visibility (what the detector reports)"},
                  "encoders": {}}
-    shown = None
+    from ..encoders.base import INPUT_SIZE
+    from .corpus import MIN_AREA
+
+    areas = rendered_areas(test, profile)
+    sizes = object_sizes(areas, np.asarray(test.category_visible, bool))
+    out["object_size"] = {"rule": "median share of the frame covered by the category in the test frames where it is visible (1.5 m)",
+                          "per_category": sizes, "pixels_at_input": {
+                              str(px): {k: v * px**2 for k, v in sizes.items()}
+                              for px in sorted({INPUT_SIZE[e[2]] for e in encoders} | ({detector.net.input_size} if detector else set()))}}
     for name, weights, scale in encoders:
         tag = encoder_tag(name, weights, scale)
         store_dir = paths.features(tag)
         aucs = probe(store_arrays(store_dir, train), train.category_visible, store_arrays(store_dir, test), test.category_visible)
         entry = {"encoder": name, "weights": weights, "scale": scale,
-                 "weights_stamp": FeatureStore.open(store_dir, test).weights_stamp, "probe_auc": _summary(aucs)}
+                 "weights_stamp": FeatureStore.open(store_dir, test).weights_stamp, "probe_auc": _summary(aucs),
+                 "probe_auc_vs_size": size_correlation(aucs, sizes)}
         if name == "clip-rn50":
-            shown = in_view_labels(test, profile) if shown is None else shown
-            entry["retrieval_ap"] = _summary(clip_retrieval(weights, scale, test, shown, paths.pretrained))
+            entry["retrieval_ap"] = _summary(clip_retrieval(weights, scale, test, areas >= MIN_AREA, paths.pretrained))
         out["encoders"][tag] = entry
     if detector is not None:
         out["detector"] = detector_metrics(detector, test)
+        out["detector"]["ap_vs_size"] = size_correlation({k: v["ap"] for k, v in out["detector"]["per_category"].items()}, sizes)
     return out
 
 
@@ -160,17 +220,24 @@ def render_markdown(rep: dict) -> str:
              f"Test scenes {', '.join(rep['test_scenes'])} ({rep['test_states']} states; probes fitted on the "
              f"{rep['train_states']} training states). Labels: probe — {rep['labels']['probe_auc']}; retrieval — "
              f"{rep['labels']['retrieval_ap']}; detector — {rep['labels']['detector']}. Written by `akgvp pretrain report`.", "",
-             "| encoder | weights | probe ROC-AUC mean (min, n) | CLIP retrieval AP mean (min, n) |", "|---|---|---|---|"]
+             "| encoder | weights | probe ROC-AUC mean (min, n) | probe AUC vs object size (Spearman) | CLIP retrieval AP mean (min, n) |",
+             "|---|---|---|---|---|"]
     for tag, e in rep["encoders"].items():
         p, r = e["probe_auc"], e.get("retrieval_ap")
         ret = f"{_f(r['mean'])} ({_f(r['min'])}, {r['n']})" if r else "–"
         stamp = "**RANDOM-INIT** (no pretraining)" if e["weights_stamp"] == "random-init" else e["weights_stamp"]
-        lines.append(f"| `{tag}` | {stamp} | {_f(p['mean'])} ({_f(p['min'])}, {p['n']}) | {ret} |")
+        lines.append(f"| `{tag}` | {stamp} | {_f(p['mean'])} ({_f(p['min'])}, {p['n']}) | {_f(e.get('probe_auc_vs_size'))} | {ret} |")
     d = rep.get("detector")
+    sizes = rep.get("object_size", {}).get("per_category", {})
     if d:
+        px = d["input_size"]
         lines += ["", f"Detector: {d['stamp']} — mean AP {_f(d.get('ap_mean'))}, precision {_f(d.get('precision_mean'))}, "
-                  f"recall {_f(d.get('recall_mean'))} at its thresholds.", "",
-                  "| category | positives | AP | precision | recall | threshold |", "|---|---|---|---|---|---|"]
+                  f"recall {_f(d.get('recall_mean'))} at its thresholds; Spearman correlation of per-category AP with the "
+                  f"object's size: {_f(d.get('ap_vs_size'))}.", "",
+                  f"| category | positives | median size (% of frame; px at {px} px) | AP | precision | recall | threshold |",
+                  "|---|---|---|---|---|---|---|"]
         for c, v in d["per_category"].items():
-            lines.append(f"| {c} | {v['positives']} | {v['ap']:.3f} | {v['precision']:.3f} | {v['recall']:.3f} | {v['threshold']:.2f} |")
+            share = sizes.get(c)
+            size = "–" if share is None else f"{100 * share:.2f} % ({share * px**2:.0f} px)"
+            lines.append(f"| {c} | {v['positives']} | {size} | {v['ap']:.3f} | {v['precision']:.3f} | {v['recall']:.3f} | {v['threshold']:.2f} |")
     return "\n".join(lines) + "\n"
