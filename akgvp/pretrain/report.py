@@ -27,7 +27,8 @@ MIN_POS = 20
 def fit_logistic(x: np.ndarray, y: np.ndarray, c: float = 0.05, max_iter: int = 500) -> tuple[np.ndarray, np.ndarray]:
     """One L2-regularised logistic regression per column of ``y (N, K)`` on ``x (N, F)``, all at once:
     ``(W (F, K), b (K,))`` minimising, per column, scikit-learn's ``LogisticRegression(C=c)``
-    objective ``0.5 |w|^2 + c * sum_i logloss_i`` (intercept not penalised). The columns' problems
+    objective as it scales it, ``mean_i logloss_i + |w|^2 / (2 c N)`` (intercept not penalised;
+    gradient tolerance 1e-5, scikit-learn's is 1e-4). The columns' problems
     are separate, so their sum has the same minimiser; torch's L-BFGS solves it with one
     ``(N, F) @ (F, K)`` matmul per step instead of K matrix-vector passes per step
     (tests/test_pretrain.py checks it against scikit-learn)."""
@@ -37,9 +38,9 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, c: float = 0.05, max_iter: int = 
     xt, yt = torch.from_numpy(np.ascontiguousarray(x, np.float32)), torch.from_numpy(np.asarray(y, np.float32))
     w = torch.zeros(xt.shape[1], yt.shape[1], requires_grad=True)
     b = torch.zeros(yt.shape[1], requires_grad=True)
-    opt = torch.optim.LBFGS([w, b], lr=1, max_iter=max_iter, history_size=20, tolerance_grad=1e-7,
-                            tolerance_change=1e-12, line_search_fn="strong_wolfe")
-    scale = 1.0 / (c * len(xt))  # the objective divided by c * N: the same minimiser, O(1) values
+    opt = torch.optim.LBFGS([w, b], lr=1, max_iter=max_iter, history_size=20, tolerance_grad=1e-5,
+                            tolerance_change=1e-12, line_search_fn="strong_wolfe")  # scikit-learn: gtol 1e-4
+    scale = 1.0 / (c * len(xt))
 
     def closure():
         opt.zero_grad()
