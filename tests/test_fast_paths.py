@@ -11,8 +11,9 @@ import torch
 from test_rl_toys import toy_setup
 
 from akgvp.envs.vec import VecObjectNav
-from akgvp.graph.adapt import GraphAdaptation
+from akgvp.graph.adapt import GraphAdaptation, eq4_formula
 from akgvp.policy import create_navigator
+from akgvp.rl.a3c import clip_grad_norm, pull_weights, push_grads
 
 torch.set_num_threads(1)
 
@@ -22,13 +23,65 @@ def test_adaptation_without_autograd_equals_the_eq4_formula_bitwise():
     nodes, observed = torch.randn(6, 5, 8, generator=g), torch.randn(6, 8, generator=g)
     zone, update = torch.tensor([0, 4, 2, 2, 1, 3]), torch.tensor([True, False, True, True, False, True])
     adapt = GraphAdaptation(0.37)
-    with torch.enable_grad():
-        formula = adapt(nodes, zone, observed, update).detach()  # the one-hot eq.-4 expression
+    formula = eq4_formula(adapt.lam, nodes, zone, observed, update).detach()  # the one-hot eq.-4 expression
     with torch.no_grad():
         fast = adapt(nodes, zone, observed, update)
     assert torch.equal(fast, formula)
     assert not torch.equal(fast, nodes)  # the updated rows did move
     assert torch.equal(fast[1], nodes[1]) and torch.equal(fast[4], nodes[4])
+
+
+def test_adaptation_with_autograd_gives_the_eq4_formulas_values_and_gradients():
+    """Training's path (the moved nodes only, hand-written backward) against autograd through
+    the one-hot formula: values and node / observation gradients bitwise, lambda's gradient up
+    to the order of its float sum. Two chained steps, so the gradient also crosses a step."""
+    g = torch.Generator().manual_seed(0)
+    nodes0, observed = torch.randn(6, 5, 8, generator=g), torch.randn(2, 6, 8, generator=g)
+    zones = torch.tensor([[0, 4, 2, 2, 1, 3], [1, 1, 0, 2, 4, 3]])
+    updates = torch.tensor([[True, False, True, True, False, True], [False, True, True, False, False, True]])
+    weight = torch.randn(6, 5, 8, generator=g)
+    results = []
+    for fast in (False, True):
+        adapt = GraphAdaptation(0.37)
+        nodes, obs = nodes0.clone().requires_grad_(True), observed.clone().requires_grad_(True)
+        x = nodes
+        for t in range(2):
+            x = adapt(x, zones[t], obs[t], updates[t]) if fast else eq4_formula(adapt.lam, x, zones[t], obs[t], updates[t])
+        (x * weight).sum().backward()
+        results.append((x.detach(), nodes.grad, obs.grad, adapt.lam.grad))
+    (v0, gn0, go0, gl0), (v1, gn1, go1, gl1) = results
+    assert torch.equal(v1, v0) and torch.equal(gn1, gn0) and torch.equal(go1, go0)
+    torch.testing.assert_close(gl1, gl0, rtol=1e-6, atol=1e-6)
+    assert float(gl0.abs()) > 0 and not torch.equal(gn0, weight)  # lambda and the moved nodes do get gradient
+
+
+def test_clip_grad_norm_gives_torchs_numbers():
+    torch.manual_seed(0)
+    for scale in (1e-3, 1e3):  # below and above the clip
+        ps = [torch.nn.Parameter(torch.randn(n)) for n in (3, 1000, 77)]
+        qs = [torch.nn.Parameter(p.detach().clone()) for p in ps]
+        for p, q in zip(ps, qs, strict=True):
+            p.grad = torch.randn_like(p) * scale
+            q.grad = p.grad.clone()
+        want, got = torch.nn.utils.clip_grad_norm_(ps, 10.0), clip_grad_norm(qs, 10.0)
+        assert torch.equal(got, want)
+        assert all(torch.equal(q.grad, p.grad) for p, q in zip(ps, qs, strict=True))
+    assert float(torch.linalg.vector_norm(torch.cat([q.grad for q in qs]))) < 10.0 + 1e-3  # the large case was clipped
+
+
+def test_pull_weights_and_push_grads_do_what_load_state_dict_and_a_grad_copy_do():
+    _, builder, graphs = toy_setup()
+    torch.manual_seed(0)
+    shared = create_navigator("akgvp-base", builder.dims, {}, graphs=graphs)
+    torch.manual_seed(1)
+    local = create_navigator("akgvp-base", builder.dims, {}, graphs=graphs)
+    assert not all(torch.equal(a, b) for a, b in zip(local.state_dict().values(), shared.state_dict().values(), strict=True))
+    pull_weights(local, shared)
+    assert all(torch.equal(a, b) for a, b in zip(local.state_dict().values(), shared.state_dict().values(), strict=True))
+    for p in local.parameters():
+        p.grad = torch.randn_like(p)
+    push_grads(local, shared)
+    assert all(torch.equal(s.grad, p.grad) for s, p in zip(shared.parameters(), local.parameters(), strict=True))
 
 
 def test_reset_of_some_rows_equals_the_full_batch_initial_state():

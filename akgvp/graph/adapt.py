@@ -20,21 +20,62 @@ class GraphAdaptation(nn.Module):
 
     def forward(self, nodes: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
         """``nodes (B, M, D)``, ``zone (B,)`` long Z_C, ``observed (B, D)`` f_(x_t,z_t),
-        ``update (B,)`` bool (rows without update keep their nodes) -> ``(B, M, D)``."""
-        if not torch.is_grad_enabled():
-            return self._rows_only(nodes, zone, observed, update)
-        sel = nn.functional.one_hot(zone, nodes.shape[1]).to(nodes.dtype) * update.to(nodes.dtype)[:, None]
-        step = self.lam * sel.unsqueeze(-1)  # lambda I_ZC, (B, M, 1)
-        return step * observed.unsqueeze(1) + (1 - step) * nodes
+        ``update (B,)`` bool (rows without update keep their nodes) -> ``(B, M, D)``.
 
-    def _rows_only(self, nodes: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
-        """:meth:`forward` without autograd: only the updated node of each updated row is
-        computed (the same element-wise operations, so the same numbers; the other nodes are
-        copied instead of being multiplied by 1 and added to 0)."""
-        out = nodes.clone()
+        Computes only the moved node of each updated row (:class:`_MoveRows`; the other nodes
+        are copied instead of being multiplied by 1 and added to 0): the same numbers as
+        :func:`eq4_formula`, with or without autograd."""
+        if not torch.is_grad_enabled():
+            return _move_rows(nodes, self.lam, zone, observed, update)
+        return _MoveRows.apply(nodes, self.lam, zone, observed, update)
+
+
+def eq4_formula(lam: Tensor, nodes: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
+    """Eq. 4 over every node as written (one-hot ``I_ZC``): the reference of :class:`_MoveRows`."""
+    sel = nn.functional.one_hot(zone, nodes.shape[1]).to(nodes.dtype) * update.to(nodes.dtype)[:, None]
+    step = lam * sel.unsqueeze(-1)  # lambda I_ZC, (B, M, 1)
+    return step * observed.unsqueeze(1) + (1 - step) * nodes
+
+
+def _move_rows(nodes: Tensor, lam: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
+    """Eq. 4 computed on the moved node of each updated row only; the rest is copied."""
+    out = nodes.clone()
+    rows = update.nonzero().squeeze(1)
+    if len(rows):
+        z = zone[rows]
+        step = lam * torch.ones(len(rows), 1, dtype=nodes.dtype, device=nodes.device)
+        out[rows, z] = step * observed[rows] + (1 - step) * nodes[rows, z]
+    return out
+
+
+class _MoveRows(torch.autograd.Function):
+    """:func:`_move_rows` with a backward over the moved nodes only.
+
+    The gradients :func:`eq4_formula`'s autograd gives: ``dL/dnodes = (1 - step) g`` (``g``
+    itself where ``step`` = 0, computed as a copy), ``dL/dobserved = sum_M step g``, and
+    ``dL/dlambda = sum_(b,m) I_ZC (sum_D g f - sum_D g v)`` -- the last summed over the updated
+    rows only instead of over all B x M entries, most of them exact zeros, so equal up to the
+    order of the float additions (tests/test_fast_paths.py)."""
+
+    @staticmethod
+    def forward(ctx, nodes: Tensor, lam: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
         rows = update.nonzero().squeeze(1)
-        if len(rows):
-            z = zone[rows]
-            step = self.lam * torch.ones(len(rows), 1, dtype=nodes.dtype, device=nodes.device)
-            out[rows, z] = step * observed[rows] + (1 - step) * nodes[rows, z]
-        return out
+        z = zone[rows]
+        ctx.save_for_backward(rows, z, lam, observed[rows], nodes[rows, z])
+        return _move_rows(nodes, lam, zone, observed, update)
+
+    @staticmethod
+    def backward(ctx, g: Tensor):
+        rows, z, lam, obs, old = ctx.saved_tensors
+        need_nodes, need_lam, _, need_obs, _ = ctx.needs_input_grad
+        g_moved = g[rows, z]  # (R, D)
+        grad_nodes = grad_lam = grad_obs = None
+        if need_nodes:
+            grad_nodes = g.clone()
+            grad_nodes[rows, z] = g_moved * (1 - lam)
+        if need_lam:
+            grad_lam = ((g_moved * obs).sum(-1) - (g_moved * old).sum(-1)).sum().reshape(lam.shape)
+        if need_obs:
+            grad_obs = torch.zeros(g.shape[0], g.shape[2], dtype=g.dtype, device=g.device)
+            grad_obs[rows] = g_moved * lam
+        return grad_nodes, grad_lam, None, grad_obs, None

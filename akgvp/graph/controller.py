@@ -85,14 +85,16 @@ class HighLevelController(nn.Module):
 
     def target_zone(self, nodes0: Tensor, target_feature: Tensor) -> Tensor:
         """``(B, M, D), (B, D) -> (B,)``: node most similar (cosine) to the target's feature."""
-        sim = nn.functional.cosine_similarity(nodes0, target_feature.to(nodes0.dtype).unsqueeze(1), dim=-1)
-        return sim.argmax(1)
+        with torch.no_grad():
+            sim = nn.functional.cosine_similarity(nodes0, target_feature.to(nodes0.dtype).unsqueeze(1), dim=-1)
+            return sim.argmax(1)
 
     @staticmethod
     def nearest_zone(nodes: Tensor, observed: Tensor) -> Tensor:
         """``(B, M, D), (B, D) -> (B,)``: node nearest (Euclidean) to the observed feature."""
-        d = nodes - observed.to(nodes.dtype).unsqueeze(1)
-        return (d * d).sum(-1).argmin(1)  # d * d: what pow(2) computes, in one cheaper pass
+        with torch.no_grad():  # an argmin: nothing to differentiate, so nothing for autograd to record
+            d = nodes - observed.to(nodes.dtype).unsqueeze(1)
+            return (d * d).sum(-1).argmin(1)  # d * d: what pow(2) computes, in one cheaper pass
 
     def initial_state(self, room_type: Tensor, target_feature: Tensor) -> State:
         """Fresh episode state: ``nodes (B, M, D)`` = the initial graph of each row's room type,

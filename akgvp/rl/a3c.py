@@ -75,6 +75,42 @@ def torch_threads(n: int):
         torch.set_num_threads(old)
 
 
+def clip_grad_norm(params, max_norm: float) -> torch.Tensor:
+    """``torch.nn.utils.clip_grad_norm_(params, max_norm)`` (L2 over all gradients), the same
+    numbers in fewer passes: one multi-tensor norm, and the rescaling pass only where the
+    norm exceeds ``max_norm`` (torch's multiplies by ``min(coef, 1)`` always; by 1 is a no-op).
+    Returns the total norm (a 0-d tensor)."""
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return torch.zeros(())
+    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
+    coef = max_norm / (total + 1e-6)
+    if total.device.type != "cpu" or bool(coef < 1.0):  # on a GPU: no host sync, always rescale
+        torch._foreach_mul_(grads, torch.clamp(coef, max=1.0))
+    return total
+
+
+def pull_weights(local: torch.nn.Module, shared: torch.nn.Module) -> None:
+    """Copy ``shared``'s parameters and buffers into ``local`` (same architecture) in one
+    multi-tensor copy: what ``local.load_state_dict(shared.state_dict())`` does, without building
+    and matching two state dicts every update (non-persistent buffers, constants, are copied too)."""
+    dst = [*local.parameters(), *local.buffers()]
+    src = [*shared.parameters(), *shared.buffers()]
+    if len(dst) != len(src):
+        raise ValueError(f"local and shared models differ: {len(dst)} vs {len(src)} tensors")
+    with torch.no_grad():
+        torch._foreach_copy_(dst, src)
+
+
+def push_grads(local: torch.nn.Module, shared: torch.nn.Module) -> None:
+    """Hand ``local``'s gradients to ``shared``: the same tensor where both live on one device
+    (the released ``ensure_shared_grads``: ``shared_param._grad = param.grad``, no copy), a copy to
+    the shared model's device otherwise (a GPU worker, a CPU shared model)."""
+    for lp, sp in zip(local.parameters(), shared.parameters(), strict=True):
+        g = lp.grad
+        sp.grad = None if g is None else (g if g.device == sp.device else g.to(sp.device))
+
+
 class Learner:
     """One A3C worker: a vectorized env, a local model copy, the shared model and optimiser."""
 
@@ -138,15 +174,14 @@ class Learner:
     def update(self) -> int:
         """One rollout + one shared-Adam step. Returns the env steps taken."""
         if self.local is not self.shared:
-            self.local.load_state_dict(self.shared.state_dict())
+            pull_weights(self.local, self.shared)
         self.local.zero_grad(set_to_none=True)
         with deferred_weight_grads(self.local):  # one weight-gradient matmul per layer per update
             loss = self.rollout()
             loss["total"].backward()
-        torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.tc.grad_clip)
+        clip_grad_norm(self.local.parameters(), self.tc.grad_clip)
         if self.local is not self.shared:
-            for lp, sp in zip(self.local.parameters(), self.shared.parameters(), strict=True):
-                sp.grad = None if lp.grad is None else lp.grad.to(sp.device, copy=True)
+            push_grads(self.local, self.shared)
         self.optimizer.step()
         self.optimizer.zero_grad(set_to_none=True)
         self.stats["updates"] += 1
