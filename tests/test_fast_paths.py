@@ -13,7 +13,7 @@ from test_rl_toys import toy_setup
 from akgvp.envs.vec import VecObjectNav
 from akgvp.graph.adapt import GraphAdaptation, eq4_formula
 from akgvp.policy import create_navigator
-from akgvp.rl.a3c import clip_grad_norm, pull_weights, push_grads
+from akgvp.rl.a3c import pull_weights, push_grads
 
 torch.set_num_threads(1)
 
@@ -53,20 +53,6 @@ def test_adaptation_with_autograd_gives_the_eq4_formulas_values_and_gradients():
     assert torch.equal(v1, v0) and torch.equal(gn1, gn0) and torch.equal(go1, go0)
     torch.testing.assert_close(gl1, gl0, rtol=1e-6, atol=1e-6)
     assert float(gl0.abs()) > 0 and not torch.equal(gn0, weight)  # lambda and the moved nodes do get gradient
-
-
-def test_clip_grad_norm_gives_torchs_numbers():
-    torch.manual_seed(0)
-    for scale in (1e-3, 1e3):  # below and above the clip
-        ps = [torch.nn.Parameter(torch.randn(n)) for n in (3, 1000, 77)]
-        qs = [torch.nn.Parameter(p.detach().clone()) for p in ps]
-        for p, q in zip(ps, qs, strict=True):
-            p.grad = torch.randn_like(p) * scale
-            q.grad = p.grad.clone()
-        want, got = torch.nn.utils.clip_grad_norm_(ps, 10.0), clip_grad_norm(qs, 10.0)
-        assert torch.equal(got, want)
-        assert all(torch.equal(q.grad, p.grad) for p, q in zip(ps, qs, strict=True))
-    assert float(torch.linalg.vector_norm(torch.cat([q.grad for q in qs]))) < 10.0 + 1e-3  # the large case was clipped
 
 
 def test_pull_weights_and_push_grads_do_what_load_state_dict_and_a_grad_copy_do():

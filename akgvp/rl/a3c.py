@@ -75,21 +75,6 @@ def torch_threads(n: int):
         torch.set_num_threads(old)
 
 
-def clip_grad_norm(params, max_norm: float) -> torch.Tensor:
-    """``torch.nn.utils.clip_grad_norm_(params, max_norm)`` (L2 over all gradients), the same
-    numbers in fewer passes: one multi-tensor norm, and the rescaling pass only where the
-    norm exceeds ``max_norm`` (torch's multiplies by ``min(coef, 1)`` always; by 1 is a no-op).
-    Returns the total norm (a 0-d tensor)."""
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return torch.zeros(())
-    total = torch.linalg.vector_norm(torch.stack(torch._foreach_norm(grads, 2.0)), 2.0)
-    coef = max_norm / (total + 1e-6)
-    if total.device.type != "cpu" or bool(coef < 1.0):  # on a GPU: no host sync, always rescale
-        torch._foreach_mul_(grads, torch.clamp(coef, max=1.0))
-    return total
-
-
 def pull_weights(local: torch.nn.Module, shared: torch.nn.Module) -> None:
     """Copy ``shared``'s parameters and buffers into ``local`` (same architecture) in one
     multi-tensor copy: what ``local.load_state_dict(shared.state_dict())`` does, without building
@@ -179,7 +164,7 @@ class Learner:
         with deferred_weight_grads(self.local):  # one weight-gradient matmul per layer per update
             loss = self.rollout()
             loss["total"].backward()
-        clip_grad_norm(self.local.parameters(), self.tc.grad_clip)
+        torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.tc.grad_clip)
         if self.local is not self.shared:
             push_grads(self.local, self.shared)
         self.optimizer.step()
