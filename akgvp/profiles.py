@@ -68,12 +68,12 @@ PROFILES: dict[str, Profile] = {
         image_size=224, room_scale=1.0, encoder_scale="full", test_episodes_per_type=250,
         val_episodes_per_type=50,
         # 0.5 m grid: the papers' 100 / 200 evaluation steps (0.25 m grid) scaled to the grid, the
-        # same distance per episode. With 100 / 200, "Random walk + Done gate" on the oracle
-        # detector reached 69.3 % test SR, more than half of every row's (issue 19, item 4); with
-        # 50 / 100 it reaches 52.7 % (Random: 6.5 % with either), still above half of the best
-        # committed Table I row (83.3 %): the 0.25 m grid is the next step, not a shorter limit.
-        # Training episodes keep the released code's 30 steps (TrainConfig.max_episode_steps): a
-        # learning knob of a budget ~5,000x smaller than the paper's, not what the tables measure.
+        # same distance per episode (issue 19, item 4: with 100 / 200 "Random walk + Done gate" on
+        # the oracle detector reached more than half of every row's SR; with 50 / 100 it still
+        # exceeds half of the best committed row, so the 0.25 m grid is the next step, not a
+        # shorter limit; docs/harness.md). Training episodes keep the released code's 30 steps
+        # (TrainConfig.max_episode_steps): a learning knob of a budget ~5,000x smaller than the
+        # paper's, not what the tables measure.
         eval_steps=(50, 100),
     ),
     "paper-size": Profile(

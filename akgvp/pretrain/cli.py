@@ -9,9 +9,9 @@ from pathlib import Path
 #: Steps and batch of each pre-training per profile (tiny: the tests, seconds).
 STEPS = {"tiny": {"clip": 12, "imagenet": 12, "detector": 12},
          "demo": {"clip": 300, "imagenet": 150, "detector": 800}}
-#: AdamW learning rate of each pre-training. The detector's 2e-3 and 800 demo steps: its held-out
-#: corpus scenes' mean AP rose from 0.555 (300 steps, 1e-3) to 0.641 (600, 1e-3) and 0.683 (600,
-#: 2e-3, a 128-px variant); it underfits at 300 (training-frame AP of Bowl 0.28). docs/encoders.md.
+#: AdamW learning rate of each pre-training. The detector's 2e-3 and 800 demo steps were chosen on
+#: its held-out corpus scenes' mean AP (it underfits at 300 steps and 1e-3): docs/encoders.md,
+#: benchmarks/detector_variants.py.
 LR = {"clip": 1e-3, "imagenet": 1e-3, "detector": 2e-3}
 BATCH = {"tiny": 64, "demo": 128}
 FULL_STEPS, FULL_BATCH = {"clip": 5000, "imagenet": 5000, "detector": 5000}, 256
