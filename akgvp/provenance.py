@@ -82,7 +82,9 @@ def identify(job):
     return dataclasses.replace(job, digest=hashlib.sha256(blob.encode()).hexdigest())
 
 
-def _cpu_model() -> str:
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else what :mod:`platform` knows: for run tags and
+    every benchmark's header."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith(("model name", "Model")):
@@ -123,7 +125,7 @@ def compute_env() -> dict[str, str]:
     import torch
 
     flags = _cpu_flags()
-    return {"cpu": _cpu_model(), "isa": ",".join(f for f in ISA_FLAGS if f in flags) or "none",
+    return {"cpu": cpu_model(), "isa": ",".join(f for f in ISA_FLAGS if f in flags) or "none",
             "torch": torch.__version__, "blas": _blas(), "mkldnn": str(torch.backends.mkldnn.is_available()),
             "numpy": np.__version__, "threads": str(torch.get_num_threads()), "python": platform.python_version()}
 

@@ -33,6 +33,7 @@ from akgvp.pretrain.corpus import build_corpus, corpus_dir, load_corpus
 from akgvp.pretrain.detector import C, DetectorNet, f1_thresholds
 from akgvp.pretrain.report import per_category_ap
 from akgvp.profiles import get_profile
+from akgvp.provenance import cpu_model
 from akgvp.scenes.world import World
 
 
@@ -91,14 +92,7 @@ def main() -> None:
                       "val_ap": round(float(np.mean(list(per_category_ap(val_conf, corpus.near[va]).values()))), 3),
                       "test_ap": round(float(np.mean(list(test_ap.values()))), 3), "precision": round(p, 3), "recall": round(r, 3),
                       "worst": sorted((round(v, 2), k) for k, v in test_ap.items())[:5], "train_loss_last10": float(np.mean(res.losses[-10:])),
-                      "images_per_s": round(a.steps * a.batch / secs), "cpu": loop_cpu(), "load_before_after": [load0[0], os.getloadavg()[0]]}))
-
-
-def loop_cpu() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
+                      "images_per_s": round(a.steps * a.batch / secs), "cpu": cpu_model(), "load_before_after": [load0[0], os.getloadavg()[0]]}))
 
 
 if __name__ == "__main__":

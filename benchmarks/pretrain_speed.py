@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -25,16 +24,7 @@ from akgvp.paths import world_paths
 from akgvp.pretrain.cli import BATCH, STEPS, _trainer
 from akgvp.pretrain.corpus import corpus_dir, load_corpus
 from akgvp.pretrain.loop import LoopConfig
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from akgvp.provenance import cpu_model
 
 
 def main() -> None:
@@ -46,7 +36,7 @@ def main() -> None:
     base = world_paths("synthetic", a.profile).base
     corpus = load_corpus(corpus_dir(base, INPUT_SIZE[a.scale]))
     batch = BATCH.get(a.profile, 256)
-    print(f"CPU: {cpu_name()}, {os.cpu_count()} cores; load average {os.getloadavg()}")
+    print(f"CPU: {cpu_model()}, {os.cpu_count()} cores; load average {os.getloadavg()}")
     print(f"corpus {corpus.name}: {corpus.n} frames; batch {batch}")
     total = 0.0
     for kind in ("clip", "imagenet", "detector"):

@@ -42,6 +42,7 @@ from akgvp.envs.episodes import sample_episodes  # noqa: E402
 from akgvp.graph.artifact import KnowledgeGraph  # noqa: E402
 from akgvp.graph.observe import view_features  # noqa: E402
 from akgvp.policy import create_navigator  # noqa: E402
+from akgvp.provenance import cpu_model  # noqa: E402
 from akgvp.rl.a3c import Learner, SharedAdam  # noqa: E402
 from akgvp.rl.config import EvalConfig, RunConfig  # noqa: E402
 from akgvp.rl.device import resolve_device  # noqa: E402
@@ -242,14 +243,6 @@ def summary(results: dict) -> None:
             print(f"  eval  {shape:5s} shapes, batch 64, {e}: {ev[e]:7.0f}/s   >= {TARGETS['eval']:.0f}/s")
 
 
-def _cpu_model() -> str:
-    try:
-        return next(x.split(":", 1)[1].strip() for x in Path("/proc/cpuinfo").read_text().splitlines() if x.startswith("model name"))
-    except (OSError, StopIteration):
-        import platform
-
-        return platform.processor() or "unknown"
-
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -264,7 +257,7 @@ def main() -> None:
     ap.add_argument("--compete", action="store_true", help="run a competing CPU-bound process during the measurements")
     args = ap.parse_args()
     device = resolve_device(args.device, "--device")
-    print(f"CPU {_cpu_model()}; uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}; "
+    print(f"CPU {cpu_model()}; uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}; "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, device {device}, "
           f"load avg {os.getloadavg()[0]:.1f}" + (torch.cuda.get_device_name(device) if device.type == "cuda" else ""))
