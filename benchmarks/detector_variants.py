@@ -30,8 +30,8 @@ from torch import nn
 from akgvp.paths import world_paths
 from akgvp.pretrain import loop
 from akgvp.pretrain.corpus import build_corpus, corpus_dir, load_corpus
-from akgvp.pretrain.detector import C, DetectorNet, f1_thresholds
-from akgvp.pretrain.report import per_category_ap
+from akgvp.pretrain.detector import DetectorNet, f1_thresholds
+from akgvp.pretrain.report import operating_point, per_category_ap
 from akgvp.profiles import get_profile
 from akgvp.provenance import cpu_model
 from akgvp.scenes.world import World
@@ -42,14 +42,6 @@ def make_net(arch: str, size: int) -> DetectorNet:
     if arch == "patch":
         net.net.conv1 = nn.Conv2d(3, 64, kernel_size=8, stride=4, padding=2, bias=False).to(memory_format=torch.channels_last)
     return net
-
-
-def precision_recall(conf: np.ndarray, y: np.ndarray, th: np.ndarray) -> tuple[float, float]:
-    pred = conf >= th[None]
-    cats = [c for c in range(C) if y[:, c].sum() >= 5]
-    p = np.mean([(pred[:, c] & y[:, c]).sum() / max(pred[:, c].sum(), 1) for c in cats])
-    r = np.mean([(pred[:, c] & y[:, c]).sum() / max(y[:, c].sum(), 1) for c in cats])
-    return float(p), float(r)
 
 
 def main() -> None:
@@ -83,15 +75,14 @@ def main() -> None:
         secs = time.perf_counter() - t0
     val_conf = model.confidences(corpus.frames[va])
     th = f1_thresholds(val_conf, corpus.near[va])
-    test = World.open(paths.scenes, get_profile("demo").scenes("test"))
-    conf = np.concatenate([model.confidences(np.asarray(s.frames)) for s in test.scenes])
-    y = np.asarray(test.category_visible, bool)
-    test_ap = per_category_ap(conf, y)
-    p, r = precision_recall(conf, y, th)
+    test_world = World.open(paths.scenes, get_profile("demo").scenes("test"))
+    conf = np.concatenate([model.confidences(np.asarray(s.frames)) for s in test_world.scenes])
+    y = np.asarray(test_world.category_visible, bool)
+    test = operating_point(conf, y, th)
     print(json.dumps({"arch": a.arch, "size": a.size, "steps": a.steps, "batch": a.batch, "lr": a.lr,
                       "val_ap": round(float(np.mean(list(per_category_ap(val_conf, corpus.near[va]).values()))), 3),
-                      "test_ap": round(float(np.mean(list(test_ap.values()))), 3), "precision": round(p, 3), "recall": round(r, 3),
-                      "worst": sorted((round(v, 2), k) for k, v in test_ap.items())[:5], "train_loss_last10": float(np.mean(res.losses[-10:])),
+                      "test_ap": round(test["ap_mean"], 3), "precision": round(test["precision_mean"], 3),
+                      "recall": round(test["recall_mean"], 3), "worst": sorted((round(v["ap"], 2), k) for k, v in test["per_category"].items())[:5], "train_loss_last10": float(np.mean(res.losses[-10:])),
                       "images_per_s": round(a.steps * a.batch / secs), "cpu": cpu_model(), "load_before_after": [load0[0], os.getloadavg()[0]]}))
 
 

@@ -150,21 +150,26 @@ def clip_retrieval(weights: str, scale: str, test_world, labels: np.ndarray, pre
     return per_category_ap(np.concatenate(sims), labels)
 
 
+def operating_point(conf: np.ndarray, y: np.ndarray, thresholds: np.ndarray) -> dict:
+    """Per category with >= 5 positives (name -> dict): AP of ``conf (N, 22)`` against ``y (N, 22)``
+    and precision / recall of ``conf >= thresholds (22,)``; ``<key>_mean`` over those categories."""
+    pred = conf >= thresholds[None]
+    per = {}
+    for name, ap in per_category_ap(conf, y).items():
+        c = CATEGORIES.index(name)
+        tp = int((pred[:, c] & y[:, c]).sum())
+        per[name] = {"ap": ap, "precision": tp / max(int(pred[:, c].sum()), 1), "recall": tp / max(int(y[:, c].sum()), 1),
+                     "threshold": float(thresholds[c]), "positives": int(y[:, c].sum())}
+    mean = {k: float(np.mean([v[k] for v in per.values()])) for k in ("ap", "precision", "recall")} if per else {}
+    return {"per_category": per, **{f"{k}_mean": v for k, v in mean.items()}}
+
+
 def detector_metrics(det, test_world) -> dict:
     """AP, precision and recall at the operating thresholds, per category and their means."""
     conf = np.concatenate([det.confidences(s) for s in test_world.scenes])
     y = np.asarray(test_world.category_visible, bool)
-    pred = conf >= det.thresholds[None]
-    ap = per_category_ap(conf, y)
-    per = {}
-    for c, name in enumerate(CATEGORIES):
-        if name not in ap:
-            continue
-        tp = int((pred[:, c] & y[:, c]).sum())
-        per[name] = {"ap": ap[name], "precision": tp / max(int(pred[:, c].sum()), 1), "recall": tp / max(int(y[:, c].sum()), 1),
-                     "threshold": float(det.thresholds[c]), "positives": int(y[:, c].sum())}
-    mean = {k: float(np.mean([v[k] for v in per.values()])) for k in ("ap", "precision", "recall")} if per else {}
-    return {"stamp": det.stamp, "file": str(det.path), "input_size": int(det.net.input_size), "per_category": per, **{f"{k}_mean": v for k, v in mean.items()}}
+    return {"stamp": det.stamp, "file": str(det.path), "input_size": int(det.net.input_size),
+            **operating_point(conf, y, det.thresholds)}
 
 
 def _summary(values: dict[str, float]) -> dict:
