@@ -361,3 +361,30 @@ def test_subgoal_marker_is_shown_when_its_zone_has_no_cell_in_the_scene():
     there, note = zone_mark(Ctx, 1, "subgoal")
     assert np.isfinite(there).all() and "no cell" in note
     assert not np.allclose(zone_mark(Ctx, 1, "current")[0], there)  # Z_C and Z_S do not cover each other
+
+
+def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(monkeypatch):
+    """Two runs on a new database insert the same dataset rows; the loser retries and links them."""
+    from mlflow.exceptions import MlflowException
+
+    from akgvp.harness import conventions
+
+    monkeypatch.setattr(conventions, "run_datasets", lambda cfg: ["ds"])
+
+    class Client:
+        calls = 0
+
+        def log_inputs(self, run_id, datasets):
+            Client.calls += 1
+            if Client.calls == 1:
+                raise MlflowException("(sqlite3.IntegrityError) UNIQUE constraint failed: datasets.experiment_id")
+
+    conventions.log_run_inputs(Client(), "r", None)
+    assert Client.calls == 2
+
+    class Broken:
+        def log_inputs(self, run_id, datasets):
+            raise MlflowException("no such table: datasets")
+
+    with pytest.raises(MlflowException, match="no such table"):
+        conventions.log_run_inputs(Broken(), "r", None)
