@@ -10,6 +10,8 @@ stages:
   scenes:
     cmd: akgvp ${scenes_cmd} --profile ${profile}
     params: [profile, world, scenes_cmd]
+    deps:
+      - akgvp/profiles.py        # the profile's grid, frame sizes and splits (a new grid is a new world)
     outs:
       - data/${world}/${profile}/scenes
   episodes:

@@ -24,7 +24,7 @@ class Profile:
     test: tuple[int, ...]
     #: Grid interval in metres (0.5 as the paper's text states; 0.25 as the public offline data).
     grid_size: float
-    #: Side of the square RGB frames, pixels.
+    #: Side of the square RGB frames as rendered (synthetic) or collected (AI2-THOR), pixels.
     image_size: int
     #: Multiplier on the synthetic rooms' sizes (smaller rooms = fewer states).
     room_scale: float
@@ -42,6 +42,16 @@ class Profile:
     #: papers' 100 / 200 are for the public data's 0.25 m grid; on a 0.5 m grid one step covers
     #: twice the distance, so the same limits let a walker cover a room twice as easily.
     eval_steps: tuple[int, int] = (100, 200)
+    #: Side of the frames the synthetic scenes store, pixels (None: ``image_size``). Rendered at
+    #: ``image_size`` and resized with the encoders' own resampling
+    #: (:func:`akgvp.scenes.synthetic.render.resize_frames`), so a store at the encoders' input
+    #: holds what they would have seen, at a fraction of the disk.
+    frame_size: int | None = None
+
+    @property
+    def stored_frame_size(self) -> int:
+        """Side of the frames in this profile's synthetic scenes."""
+        return self.image_size if self.frame_size is None else self.frame_size
 
     def scenes(self, split: str, room_types: tuple[str, ...] = ROOM_TYPES) -> list[str]:
         """Scene names of ``split`` ("train" | "val" | "test"), room types in order."""
@@ -64,17 +74,16 @@ PROFILES: dict[str, Profile] = {
         room_scale=0.6, encoder_scale="tiny", test_episodes_per_type=8, val_episodes_per_type=4, zones=4,
     ),
     "demo": Profile(
-        name="demo", train=tuple(range(1, 9)), val=(21, 23), test=(22, 24), grid_size=0.5,
-        image_size=224, room_scale=1.0, encoder_scale="full", test_episodes_per_type=250,
+        name="demo", train=tuple(range(1, 9)), val=(21, 23), test=(22, 24), grid_size=0.25,
+        image_size=224, room_scale=1.0, encoder_scale="tiny", test_episodes_per_type=250,
         val_episodes_per_type=50,
-        # 0.5 m grid: the papers' 100 / 200 evaluation steps (0.25 m grid) scaled to the grid, the
-        # same distance per episode (issue 19, item 4: with 100 / 200 "Random walk + Done gate" on
-        # the oracle detector reached more than half of every row's SR; with 50 / 100 it still
-        # exceeds half of the best committed row, so the 0.25 m grid is the next step, not a
-        # shorter limit; docs/harness.md). Training episodes keep the released code's 30 steps
-        # (TrainConfig.max_episode_steps): a learning knob of a budget ~5,000x smaller than the
-        # paper's, not what the tables measure.
-        eval_steps=(50, 100),
+        # The public data's 0.25 m grid and the papers' 100 / 200 evaluation steps (issue 19,
+        # item 4). On the 0.5 m grid "Random walk + Done gate" with the oracle detector reached
+        # 69 % SR at 100 / 200 and 53 % at 50 / 100, more than half of the best row's, so the
+        # demo could not tell navigators apart (docs/harness.md). Frames are stored at the tiny
+        # encoders' 64 px input (the demo's encoder_scale): four times the states at 1/12 the
+        # pixels each. `-S encoder_scale=full` would upsample them to RN50's 224: use paper-size.
+        frame_size=64,
     ),
     "paper-size": Profile(
         name="paper-size", train=tuple(range(1, 21)), val=(21, 23, 25, 27, 29),

@@ -22,7 +22,7 @@ def test_every_run_evaluates_with_its_profiles_limits(spec_file):
 
 
 def test_limits_cover_the_same_distance_as_the_papers():
-    """100 / 200 steps on the public data's 0.25 m grid: the same metres on the demo's 0.5 m grid."""
+    """100 / 200 steps on the public data's 0.25 m grid, which the demo uses too (issue 19, item 4)."""
     paper = PROFILES["paper-size"]
     assert paper.eval_steps == (100, 200) and paper.grid_size == 0.25
     for p in (PROFILES["demo"], PROFILES["paper-size"]):

@@ -250,3 +250,22 @@ def test_topdown_map_with_and_without_geometry(world):
         assert (px >= 0).all() and (px[:, 0] < img.shape[1]).all() and (px[:, 1] < img.shape[0]).all()
         np.testing.assert_allclose(tf.to_metric(tf.to_pixel(np.asarray(sc.positions))), np.asarray(sc.positions), atol=1e-5)
         assert tf.to_pixel([[0.0, 1.0]])[0, 1] < tf.to_pixel([[0.0, 0.0]])[0, 1]
+
+
+def test_frames_are_stored_at_the_profiles_frame_size_with_the_encoders_resampling():
+    """The demo renders at 224 px and stores 64 px (``Profile.frame_size``): the stored frames are
+    the render resized by ``resize_frames``, and the size is part of what makes a scene current."""
+    from dataclasses import replace
+
+    from akgvp.scenes.synthetic.build import generate_scene, params
+    from akgvp.scenes.synthetic.render import resize_frames
+
+    small = replace(TINY, frame_size=16)
+    name = scene_name("bathroom", 21)
+    scene = generate_scene(name, small)
+    assert scene.frames.shape[1:] == (16, 16, 3)
+    geom = layout(name, small, 0)[0]
+    views = render_position(geom, scene.positions[0], TINY.image_size)
+    assert np.array_equal(scene.frames[: len(views)], resize_frames(views, 16))
+    assert params(small) != params(TINY) and "frame_size" not in params(TINY)
+    assert get_profile("demo").stored_frame_size == 64 and get_profile("paper-size").stored_frame_size == 224

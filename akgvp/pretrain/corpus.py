@@ -40,6 +40,17 @@ FIRST_NUMBER = 31
 MIN_AREA = 1e-3
 ARRAYS = ("frames", "area", "in_view", "near", "boxes", "room")
 VERSION = 1
+#: Metres between corpus viewpoints, whatever the navigation grid: the corpus samples views of
+#: rooms for pre-training, and a finer navigation grid (the demo's 0.25 m) would only multiply
+#: near-duplicate frames and the corpus's build time and disk by four.
+CORPUS_GRID = 0.5
+
+
+def corpus_profile(profile):
+    """``profile`` with the corpus's viewpoint grid (:data:`CORPUS_GRID`) in place of its own."""
+    from dataclasses import replace
+
+    return replace(profile, grid_size=CORPUS_GRID)
 
 
 def corpus_scene_names(profile: str, per_type: int | None = None) -> list[str]:
@@ -73,23 +84,11 @@ def frame_labels(ids: np.ndarray, categories: list[str]) -> tuple[np.ndarray, np
     return area, boxes
 
 
-def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
-    """uint8 ``(N, S, S, 3)`` -> uint8 ``(N, size, size, 3)`` with the encoders' bicubic antialias resize."""
-    if frames.shape[1] == size:
-        return frames
-    import torch
-    import torch.nn.functional as F
-
-    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0
-    x = F.interpolate(x, size=(size, size), mode="bicubic", antialias=True, align_corners=False).clamp(0, 1)
-    return (x * 255.0).round().to(torch.uint8).permute(0, 2, 3, 1).contiguous().numpy()
-
-
 def label_scene(name: str, profile, seed: int, size: int) -> dict[str, np.ndarray]:
     """Frames and labels of one scene (any scene name: corpus or navigation)."""
     from ..constants import room_type_of
     from ..scenes.synthetic.build import layout
-    from ..scenes.synthetic.render import render_position
+    from ..scenes.synthetic.render import render_position, resize_frames
 
     geom, cats, positions, vis, _attempt, _shape = layout(name, profile, seed)
     frames, areas, boxes = [], [], []
@@ -113,7 +112,7 @@ def label_scene(name: str, profile, seed: int, size: int) -> dict[str, np.ndarra
 def _scene_meta(name: str, profile: str, seed: int, size: int) -> dict:
     from ..scenes.synthetic.build import GENERATOR, GENERATOR_VERSION
 
-    return {"scene": name, "profile": profile, "seed": seed, "size": size, "corpus_version": VERSION,
+    return {"scene": name, "profile": profile, "seed": seed, "size": size, "corpus_version": VERSION, "grid_size": CORPUS_GRID,
             "generator": GENERATOR, "generator_version": GENERATOR_VERSION, "min_area": MIN_AREA}
 
 
@@ -144,7 +143,7 @@ def build_corpus(base: Path, profile_name: str, size: int, seed: int = 0, per_ty
     from ..io import atomic_write_json
     from ..profiles import get_profile
 
-    profile = get_profile(profile_name)
+    profile = corpus_profile(get_profile(profile_name))
     out = corpus_dir(base, size)
     names = corpus_scene_names(profile.name, per_type)
     nav = set(profile.all_scenes())
@@ -165,7 +164,7 @@ def build_corpus(base: Path, profile_name: str, size: int, seed: int = 0, per_ty
         if on_scene:
             on_scene(name)
     manifest = {"kind": "akgvp-pretraining-corpus", "version": VERSION, "profile": profile.name, "seed": seed,
-                "size": size, "scenes": names, "navigation_scenes_excluded": sorted(nav), "min_area": MIN_AREA,
+                "size": size, "grid_size": CORPUS_GRID, "scenes": names, "navigation_scenes_excluded": sorted(nav), "min_area": MIN_AREA,
                 "labels": {"area": "share of frame pixels per category (renderer ray hits, any distance)",
                            "in_view": f"area >= {MIN_AREA}", "near": "contract visibility (1.5 m)",
                            "boxes": "x0 y0 x1 y1 in [0, 1] of the category's pixels (NaN absent)", "room": list(ROOM_TYPES)}}

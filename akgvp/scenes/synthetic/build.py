@@ -21,7 +21,7 @@ from ..contract import META_FILE, Scene, SceneObject
 from ..grid import HEADING_STEPS, build_transitions, shortest_distances
 from .furnish import furnish
 from .geometry import AGENT_RADIUS, EYE_HEIGHT, Geometry
-from .render import render_position
+from .render import render_position, resize_frames
 from .visibility import sample_points, visible_objects
 
 GENERATOR = "akgvp-synthetic"
@@ -116,7 +116,10 @@ def layout(name: str, profile: Profile, seed: int):
 
 
 def params(profile: Profile) -> dict:
-    return {"grid_size": profile.grid_size, "image_size": profile.image_size, "room_scale": profile.room_scale}
+    out = {"grid_size": profile.grid_size, "image_size": profile.image_size, "room_scale": profile.room_scale}
+    if profile.stored_frame_size != profile.image_size:
+        out["frame_size"] = profile.stored_frame_size
+    return out
 
 
 def generate_scene(name: str, profile: Profile, seed: int = 0) -> Scene:
@@ -129,9 +132,11 @@ def generate_scene(name: str, profile: Profile, seed: int = 0) -> Scene:
     cat_idx = np.array([CATEGORY_INDEX[c] for c in cats])
     mask = np.zeros((n, len(CATEGORIES)), dtype=bool)
     mask[rows, cat_idx[objs]] = True
-    frames = np.empty((n, profile.image_size, profile.image_size, 3), dtype=np.uint8)
+    size = profile.stored_frame_size
+    frames = np.empty((n, size, size, 3), dtype=np.uint8)
     for p, xz in enumerate(positions):
-        frames[p * VIEWS_PER_POSITION : (p + 1) * VIEWS_PER_POSITION] = render_position(geom, xz, profile.image_size)
+        views = render_position(geom, xz, profile.image_size)
+        frames[p * VIEWS_PER_POSITION : (p + 1) * VIEWS_PER_POSITION] = resize_frames(views, size)
     extra = {
         "generator": GENERATOR, "generator_version": GENERATOR_VERSION, "seed": seed, "profile": profile.name,
         "params": params(profile), "attempt": attempt, "shape": shape, "eye_height": EYE_HEIGHT,

@@ -549,3 +549,20 @@ def p_slots(col, u, v, rr, top, front, p):
 
 
 PATTERNS = {name.removeprefix("p_"): fn for name, fn in globals().items() if name.startswith("p_")}
+
+
+def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
+    """uint8 ``(N, S, S, 3)`` -> uint8 ``(N, size, size, 3)`` with the encoders' bicubic antialias resize.
+
+    The same resampling as :class:`akgvp.encoders.base.ImageTrunk`, rounded to uint8: frames
+    rendered at the profile's ``image_size`` and stored at its ``frame_size`` (navigation scenes)
+    or at a corpus size (:mod:`akgvp.pretrain.corpus`) go through this one function.
+    """
+    if frames.shape[1] == size:
+        return frames
+    import torch
+    import torch.nn.functional as F
+
+    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0
+    x = F.interpolate(x, size=(size, size), mode="bicubic", antialias=True, align_corners=False).clamp(0, 1)
+    return (x * 255.0).round().to(torch.uint8).permute(0, 2, 3, 1).contiguous().numpy()
