@@ -338,3 +338,13 @@ def test_joint_logistic_probe_matches_scikit_learn_per_category():
         assert np.allclose(w[:, k], ref.coef_[0], atol=2e-4) and abs(b[k] - ref.intercept_[0]) < 2e-4
     w2, _ = fit_logistic(x, y, c=1.0)  # weaker regularisation: larger weights (the C is used)
     assert np.abs(w2).sum() > 1.5 * np.abs(w).sum()
+
+
+def test_probe_rows_keep_every_view_of_every_kth_position():
+    from akgvp.pretrain.report import probe_rows
+
+    assert list(probe_rows(32, cap=64, views=16)) == list(range(32))
+    rows = probe_rows(64_000, cap=16_384, views=16)
+    assert len(rows) <= 16_384 and len(rows) % 16 == 0
+    assert np.array_equal(np.bincount(rows % 16), np.full(16, len(rows) // 16))  # every view equally
+    assert set(np.diff(rows[::16])) == {64}  # every 4th position

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import CATEGORIES
+from ..constants import CATEGORIES, VIEWS_PER_POSITION
 
 #: Categories need this many positive states in the training split (a quarter in the test split).
 MIN_POS = 20
@@ -177,6 +177,20 @@ def _summary(values: dict[str, float]) -> dict:
     return {"mean": float(np.mean(v)) if v else None, "min": float(np.min(v)) if v else None, "n": len(v), "per_category": values}
 
 
+#: The probe is fit on at most this many training states: all 16 views of every k-th position
+#: (all of them below it). Neighbouring positions of a 0.25 m grid see nearly the same frames,
+#: and the full demo grid (64k training states) made the four probes most of the report's time.
+PROBE_TRAIN_STATES = 16384
+
+
+def probe_rows(n: int, cap: int = PROBE_TRAIN_STATES, views: int = VIEWS_PER_POSITION) -> np.ndarray:
+    """Indices of the training states the probe is fit on: the ``views`` states of every k-th
+    position, k = ``ceil(n / cap)`` (every view direction and horizon stays represented)."""
+    k = -(-n // cap)
+    positions = np.arange(0, n // views, k)
+    return (positions[:, None] * views + np.arange(views)[None]).reshape(-1)
+
+
 def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=None) -> dict:
     """``encoders``: ``(name, weights, scale)`` whose stores exist; ``detector``: a LearnedDetector."""
     from ..encoders import encoder_tag
@@ -186,7 +200,7 @@ def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=
     train = World.open(paths.scenes, profile.scenes("train"))
     test = World.open(paths.scenes, profile.scenes("test"))
     out: dict = {"world": paths.world, "profile": profile.name, "test_scenes": test.names, "test_states": int(test.n_states),
-                 "train_states": int(train.n_states), "labels": {
+                 "train_states": int(train.n_states), "probe_train_states": int(len(probe_rows(train.n_states))), "labels": {
                      "probe_auc": "contract visibility (goal category visible within 1.5 m)",
                      "retrieval_ap": "in view at any distance (>= 0.1 % of the frame's pixels, renderer object ids)",
                      "detector": "contract visibility (what the detector reports)"},
@@ -203,7 +217,9 @@ def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=
     for name, weights, scale in encoders:
         tag = encoder_tag(name, weights, scale)
         store_dir = paths.features(tag)
-        aucs = probe(store_arrays(store_dir, train), train.category_visible, store_arrays(store_dir, test), test.category_visible)
+        rows = probe_rows(train.n_states)
+        aucs = probe(store_arrays(store_dir, train)[rows], np.asarray(train.category_visible)[rows],
+                     store_arrays(store_dir, test), test.category_visible)
         entry = {"encoder": name, "weights": weights, "scale": scale,
                  "weights_stamp": FeatureStore.open(store_dir, test).weights_stamp, "probe_auc": _summary(aucs),
                  "probe_auc_vs_size": size_correlation(aucs, sizes)}
@@ -224,7 +240,7 @@ def render_markdown(rep: dict) -> str:
     """The Markdown form of :func:`build_report`'s dict."""
     lines = [f"# Perception on the test scenes ({rep['world']} world, {rep['profile']} profile)", "",
              f"Test scenes {', '.join(rep['test_scenes'])} ({rep['test_states']} states; probes fitted on the "
-             f"{rep['train_states']} training states). Labels: probe — {rep['labels']['probe_auc']}; retrieval — "
+             f"{rep.get('probe_train_states', rep['train_states'])} of the {rep['train_states']} training states: all views of every k-th position). Labels: probe — {rep['labels']['probe_auc']}; retrieval — "
              f"{rep['labels']['retrieval_ap']}; detector — {rep['labels']['detector']}. Written by `akgvp pretrain report`.", "",
              "| encoder | weights | probe ROC-AUC mean (min, n) | probe AUC vs object size (Spearman) | CLIP retrieval AP mean (min, n) |",
              "|---|---|---|---|---|"]
