@@ -15,8 +15,11 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-demo: install
-	PATH="$(abspath $(VENV))/bin:$$PATH" dvc repro
+# make demo's own wall time (the install included), CPU and commit go to reports/demo/make-demo.json,
+# committed with the tables.
+demo:
+	start=$$(date +%s) && make --no-print-directory VENV=$(VENV) PYTHON=$(PYTHON) install && PATH="$(abspath $(VENV))/bin:$$PATH" dvc repro \
+	  && $(VENV)/bin/akgvp wall-time --since $$start --command "make demo" --out reports/demo/make-demo.json
 
 test: install
 	HF_HUB_OFFLINE=1 $(VENV)/bin/python -m pytest -q

@@ -481,3 +481,16 @@ def test_sweep_prunes_a_trial_that_falls_below_the_median(setup, tmp_path: Path)
     runs = {r.data.tags["akgvp.optuna_trial"]: r for r in all_runs(uri, "main-sweep")}
     assert [runs[str(i)].info.status for i in range(4)] == ["FINISHED", "FINISHED", "KILLED", "KILLED"]
     assert runs["2"].data.tags["akgvp.pruned"] == "true" and "akgvp.pruned" not in runs["0"].data.tags
+
+
+def test_wall_time_record_names_the_cpu_commit_and_duration(tmp_path):
+    """What `make demo` writes when it ends (reports/demo/make-demo.json)."""
+    from akgvp.cli import main
+    from akgvp.provenance import cpu_model, wall_time_record
+
+    rec = wall_time_record(1_000.0, "make demo", now=1_090.0)
+    assert rec["wall_s"] == 90.0 and rec["wall_min"] == 1.5 and rec["cpu"] == cpu_model()
+    assert rec["started"].startswith("1970-01-01T00:16:40") and rec["commit"]
+    out = tmp_path / "t.json"
+    assert main(["wall-time", "--since", "0", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["wall_s"] > 1e9

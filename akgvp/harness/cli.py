@@ -137,6 +137,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_wall_time(args: argparse.Namespace) -> int:
+    from ..io import atomic_write_json
+    from ..provenance import wall_time_record
+
+    rec = wall_time_record(args.since, args.command)
+    atomic_write_json(args.out, rec)
+    print(f"{args.command}: {rec['wall_min']} min on {rec['cpu']} ({rec['cores']} cores) -> {args.out}")
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("spec", help="experiment specs")
     ss = p.add_subparsers(dest="spec_command", metavar="SPEC_COMMAND", required=True)
@@ -178,6 +188,12 @@ def register(sub) -> None:
     f.add_argument("--out", type=Path, help="folder of figure3.png / figure3-zeroshot.png (default reports/<profile>)")
     f.add_argument("--dpi", type=int, default=110, help="PNG resolution (default 110)")
     f.set_defaults(func=cmd_figure3_report)
+
+    m = sub.add_parser("wall-time", help="record how long a command took (make demo: reports/demo/make-demo.json)")
+    m.add_argument("--since", type=float, required=True, help="start, epoch seconds (date +%%s)")
+    m.add_argument("--command", default="make demo", help="what was timed")
+    m.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    m.set_defaults(func=cmd_wall_time)
 
     w = sub.add_parser("sweep", help="Optuna over a spec's searchable hyperparameters (val SR)")
     w.add_argument("file")
