@@ -24,7 +24,11 @@ budget:
     eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
   demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds. 30k steps is 0.02 % of the
                # paper's budget, so lr is 10x the released 1e-4 and updates come every 10 steps
-               # (benchmarks/learning_check: the released values learn nothing in that budget)
+               # (benchmarks/learning_check: the released values learn nothing in that budget).
+               # 30k was checked on validation after the move to the 0.25 m grid and the learned
+               # detector (benchmarks/learning_check/budget.sh, seed 0, val SR every 10k up to 100k):
+               # the gated AKGVP rows level off by 30k, HOZ / L-sTDE gain a few points by 50k; the
+               # time goal of `make demo` (60-90 min on 2 cores) leaves no room for 50k x 3 seeds.
     train: {total_steps: 30000, workers: 1, envs_per_worker: 16, rollout: 10, lr: 1.0e-3, val_every: 10000, checkpoint_every: 5000}
     eval: {batch: 64}
   paper-size:  # the paper: 6 M episodes x 30 steps, 12 A3C workers
