@@ -162,7 +162,7 @@ def make_deterministic(job):
 def wall_time_record(since: float, command: str, now: float | None = None) -> dict:
     """What ``make demo`` writes when it ends (``akgvp wall-time``): how long ``command`` took
     since the epoch second ``since``, on which CPU, at which commit (``+dirty`` with uncommitted
-    changes), with the load average at the end (other jobs on the machine slow it)."""
+    changes other than the pipeline's own outputs, ``dvc.lock`` and ``reports/``), with the load average at the end (other jobs on the machine slow it)."""
     import os
     import subprocess
     import time
@@ -177,7 +177,8 @@ def wall_time_record(since: float, command: str, now: float | None = None) -> di
             return ""
 
     commit = git("rev-parse", "HEAD") or "unknown"
-    if git("status", "--porcelain", "--untracked-files=no"):
+    # what make demo itself rewrites (dvc.lock, reports/) is its output, not a change to the code
+    if git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)dvc.lock", ":(exclude)reports"):
         commit += "+dirty"
     iso = lambda t: datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds")  # noqa: E731
     return {"command": command, "started": iso(since), "finished": iso(now), "wall_s": round(now - since, 1),

@@ -494,3 +494,23 @@ def test_wall_time_record_names_the_cpu_commit_and_duration(tmp_path):
     out = tmp_path / "t.json"
     assert main(["wall-time", "--since", "0", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["wall_s"] > 1e9
+
+
+def test_wall_time_commit_is_dirty_for_code_changes_not_for_the_pipelines_outputs(tmp_path, monkeypatch):
+    from akgvp.provenance import wall_time_record
+
+    def git(*a):
+        subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *a], cwd=tmp_path, check=True, capture_output=True)
+
+    (tmp_path / "reports").mkdir()
+    for f in ("a.py", "dvc.lock", "reports/t.md"):
+        (tmp_path / f).write_text("0\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-qm", "x")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "dvc.lock").write_text("1\n")
+    (tmp_path / "reports" / "t.md").write_text("1\n")
+    assert not wall_time_record(0.0, "make demo", now=1.0)["commit"].endswith("+dirty")
+    (tmp_path / "a.py").write_text("1\n")
+    assert wall_time_record(0.0, "make demo", now=1.0)["commit"].endswith("+dirty")
