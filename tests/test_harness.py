@@ -494,6 +494,8 @@ def test_wall_time_record_names_the_cpu_commit_and_duration(tmp_path):
     out = tmp_path / "t.json"
     assert main(["wall-time", "--since", "0", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["wall_s"] > 1e9
+    (tmp_path / "file").write_text("")
+    assert main(["wall-time", "--since", "0", "--out", str(tmp_path / "file" / "t.json")]) == 2  # a file is no folder
 
 
 def test_wall_time_commit_is_dirty_for_code_changes_not_for_the_pipelines_outputs(tmp_path, monkeypatch):

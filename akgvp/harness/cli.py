@@ -142,7 +142,10 @@ def cmd_wall_time(args: argparse.Namespace) -> int:
     from ..provenance import wall_time_record
 
     rec = wall_time_record(args.since, args.command)
-    atomic_write_json(args.out, rec)
+    try:
+        atomic_write_json(args.out, rec)
+    except OSError as e:
+        raise InputError(args.out, "--out", "a file path that can be written", e.strerror or str(e)) from None
     print(f"{args.command}: {rec['wall_min']} min on {rec['cpu']} ({rec['cores']} cores) -> {args.out}")
     return 0
 
