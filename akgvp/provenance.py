@@ -158,29 +158,3 @@ def make_deterministic(job):
                          "(rebuild them with `akgvp features build --deterministic`)", compute)
     return dataclasses.replace(job, cfg=cfg, digest=digest(cfg))
 
-
-def wall_time_record(since: float, command: str, now: float | None = None) -> dict:
-    """What ``make demo`` writes when it ends (``akgvp wall-time``): how long ``command`` took
-    since the epoch second ``since``, on which CPU, at which commit (``+dirty`` with uncommitted
-    changes other than the pipeline's own outputs, ``dvc.lock`` and ``reports/``), with the load average at the end (other jobs on the machine slow it)."""
-    import os
-    import subprocess
-    import time
-    from datetime import UTC, datetime
-
-    now = time.time() if now is None else now
-
-    def git(*a: str) -> str:
-        try:
-            return subprocess.run(["git", *a], capture_output=True, text=True, check=True).stdout.strip()
-        except (OSError, subprocess.CalledProcessError):
-            return ""
-
-    commit = git("rev-parse", "HEAD") or "unknown"
-    # what make demo itself rewrites (dvc.lock, reports/) is its output, not a change to the code
-    if git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)dvc.lock", ":(exclude)reports"):
-        commit += "+dirty"
-    iso = lambda t: datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds")  # noqa: E731
-    return {"command": command, "started": iso(since), "finished": iso(now), "wall_s": round(now - since, 1),
-            "wall_min": round((now - since) / 60, 1), "cpu": cpu_model(), "cores": os.cpu_count(),
-            "load_avg_at_end": [round(x, 2) for x in os.getloadavg()], "commit": commit}

@@ -486,7 +486,8 @@ def test_sweep_prunes_a_trial_that_falls_below_the_median(setup, tmp_path: Path)
 def test_wall_time_record_names_the_cpu_commit_and_duration(tmp_path):
     """What `make demo` writes when it ends (reports/demo/make-demo.json)."""
     from akgvp.cli import main
-    from akgvp.provenance import cpu_model, wall_time_record
+    from akgvp.harness.tracking import wall_time_record
+    from akgvp.provenance import cpu_model
 
     rec = wall_time_record(1_000.0, "make demo", now=1_090.0)
     assert rec["wall_s"] == 90.0 and rec["wall_min"] == 1.5 and rec["cpu"] == cpu_model()
@@ -499,7 +500,7 @@ def test_wall_time_record_names_the_cpu_commit_and_duration(tmp_path):
 
 
 def test_wall_time_commit_is_dirty_for_code_changes_not_for_the_pipelines_outputs(tmp_path, monkeypatch):
-    from akgvp.provenance import wall_time_record
+    from akgvp.harness.tracking import wall_time_record
 
     def git(*a):
         subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *a], cwd=tmp_path, check=True, capture_output=True)

@@ -73,6 +73,23 @@ def git_commit(cwd: str | Path | None = None) -> str:
     return head + ("+dirty" if dirty else "")
 
 
+
+def wall_time_record(since: float, command: str, now: float | None = None) -> dict:
+    """What ``make demo`` writes when it ends (``akgvp wall-time``): how long ``command`` took
+    since the epoch second ``since``, on which CPU, at which commit of the checkout it ran in
+    (:func:`git_commit`: ``+dirty`` for changes other than :data:`PIPELINE_OUTPUTS`), with the
+    load average at the end (other jobs on the machine slow it)."""
+    import time
+    from datetime import UTC, datetime
+
+    from ..provenance import cpu_model
+
+    now = time.time() if now is None else now
+    iso = lambda t: datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds")  # noqa: E731
+    return {"command": command, "started": iso(since), "finished": iso(now), "wall_s": round(now - since, 1),
+            "wall_min": round((now - since) / 60, 1), "cpu": cpu_model(), "cores": os.cpu_count(),
+            "load_avg_at_end": [round(x, 2) for x in os.getloadavg()], "commit": git_commit(Path.cwd())}
+
 def dvc_hashes(lock: str | Path = "dvc.lock") -> dict[str, str]:
     """``{out path: md5}`` of every stage output recorded in ``dvc.lock`` (empty without one)."""
     lock = Path(lock)
