@@ -17,3 +17,8 @@ __version__ = "0.1.0"
 #: loaded, so this must run before ``import torch`` (every ``akgvp`` entry point imports this
 #: package first; spawned workers inherit the environment); an explicit setting wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from .allocator import keep_freed_memory as _keep_freed_memory  # noqa: E402
+
+#: Reuse freed memory instead of page-faulting it in again every update (:mod:`akgvp.allocator`).
+MALLOC_TUNED: bool = _keep_freed_memory()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import platform
 import subprocess
 import sys
 
@@ -97,6 +98,31 @@ def test_importing_akgvp_makes_openmp_threads_wait_passively_unless_told_otherwi
     run = lambda e: subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True, check=True).stdout.strip()  # noqa: E731
     assert run(env) == "PASSIVE"
     assert run({**env, "OMP_WAIT_POLICY": "ACTIVE"}) == "ACTIVE"
+
+
+#: Prints whether akgvp tuned malloc and how many MiB of a new 24 MiB tensor glibc mmaps (an
+#: mmapped block goes back to the OS when freed and is faulted in again by the next update).
+MMAPPED = """
+import ctypes, akgvp, torch
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost")]
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = MallInfo2
+before = libc.mallinfo2().hblkhd
+x = torch.ones(6_000_000)
+print(akgvp.MALLOC_TUNED, (libc.mallinfo2().hblkhd - before) >> 20)
+"""
+
+
+def test_importing_akgvp_keeps_big_blocks_on_the_heap_unless_the_user_set_malloc():
+    if platform.libc_ver()[0] != "glibc":
+        return  # glibc only
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "AKGVP_MALLOC"))}
+    run = lambda e: subprocess.run([sys.executable, "-c", MMAPPED], env=e, capture_output=True, text=True, check=True).stdout.split()  # noqa: E731
+    assert run(env) == ["True", "0"]  # reused from the heap, never returned
+    tuned, mib = run({**env, "AKGVP_MALLOC": "default"})
+    assert tuned == "False" and int(mib) >= 20  # glibc's default: its own mapping
+    assert run({**env, "MALLOC_MMAP_THRESHOLD_": "131072", "MALLOC_TRIM_THRESHOLD_": "131072"})[0] == "False"  # the user's settings win
 
 
 def test_pick_threads_takes_the_free_cpus_at_least_one():
