@@ -13,6 +13,16 @@ then adds ``grad_out^T @ input`` over the whole rollout in ONE matmul to ``weigh
 equal up to float rounding); outside the block the layer is a plain ``nn.Linear``. Under bf16
 autocast the forward runs in bf16 (autocast's cached weight cast) and both gradient products in
 fp32 from the recorded bf16 values.
+
+``DeferredLinear(..., defer_input=True)`` batches the *input's* gradient over the rollout too,
+for a layer whose input is not needed by the rest of the backward pass: its input's graph
+reaches the loss only through this layer (the GCN's input, whose only other path is the eq.-4
+recurrence to lambda). In the block the layer consumes a detached copy of the input, so the
+main ``backward()`` neither multiplies ``grad_out @ W`` at every step nor walks the input's
+graph; :func:`flush` then computes ``grad_out @ W`` for all steps in ONE matmul and continues
+the backward pass from those inputs with one ``torch.autograd.backward`` call (until no layer
+has pending inputs), before the weight gradients. The same gradients, up to float rounding
+(``tests/test_deferred.py``).
 """
 
 from __future__ import annotations
@@ -25,35 +35,85 @@ from torch import Tensor, nn
 
 
 class _TapedLinear(torch.autograd.Function):
-    """``y = x W^T + b``; backward returns dL/dx and records ``(dL/dy, x)`` on ``tape``."""
+    """``y = [x, tail] W^T + b`` (``tail`` optional, concatenated on the last dim); backward
+    returns dL/dx and dL/dtail, each only where needed (the columns of W it needs), and records
+    ``(dL/dy, [x, tail])`` on ``tape``."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, tape: list):
-        ctx.save_for_backward(x, weight)
-        ctx.tape = tape
-        return F.linear(x, weight, bias)
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, tape: list, tail: Tensor | None = None):
+        inp = x if tail is None else torch.cat([x, tail], -1)
+        ctx.save_for_backward(inp, weight)
+        ctx.tape, ctx.width = tape, x.shape[-1]
+        return F.linear(inp, weight, bias)
 
     @staticmethod
     def backward(ctx, grad_out: Tensor):
-        x, weight = ctx.saved_tensors
-        ctx.tape.append((grad_out, x))
-        grad_x = (grad_out.to(weight.dtype) @ weight).to(x.dtype) if ctx.needs_input_grad[0] else None
-        return grad_x, None, None, None
+        inp, weight = ctx.saved_tensors
+        ctx.tape.append((grad_out, inp))
+        g, w = grad_out.to(weight.dtype), ctx.width
+        need_x, need_tail = ctx.needs_input_grad[0], len(ctx.needs_input_grad) > 4 and ctx.needs_input_grad[4]
+        if need_x and need_tail:
+            gi = (g @ weight).to(inp.dtype)
+            return gi[..., :w], None, None, None, gi[..., w:]
+        grad_x = (g @ weight[:, :w]).to(inp.dtype) if need_x else None
+        grad_tail = (g @ weight[:, w:]).to(inp.dtype) if need_tail else None
+        return grad_x, None, None, None, grad_tail
+
+
+class _InputSlot:
+    """One call of a ``defer_input`` layer: its input (with its graph) and, after the main
+    backward, the gradient of its output."""
+
+    __slots__ = ("x", "grad_out")
+
+    def __init__(self, x: Tensor):
+        self.x, self.grad_out = x, None
+
+
+class _SlotGrad(torch.autograd.Function):
+    """Identity on the layer's output that stores the output's gradient in ``slot``."""
+
+    @staticmethod
+    def forward(ctx, y: Tensor, slot: _InputSlot):
+        ctx.slot = slot
+        return y.view_as(y)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        ctx.slot.grad_out = grad if ctx.slot.grad_out is None else ctx.slot.grad_out + grad
+        return grad, None
 
 
 class DeferredLinear(nn.Linear):
-    """``nn.Linear`` whose weight gradient can be batched over a rollout (module docstring).
+    """``nn.Linear`` whose weight gradient (and, with ``defer_input``, its input's gradient) can
+    be batched over a rollout (module docstring).
 
-    ``x (B, in) -> (B, out)``. Inside :func:`deferred_weight_grads` the weight and bias get their
-    gradient only at :func:`flush`.
+    ``x (..., in) -> (..., out)``. Inside :func:`deferred_weight_grads` the weight and bias get
+    their gradient only at :func:`flush`.
     """
 
     tape: list | None = None
+    pending: list | None = None
 
-    def forward(self, x: Tensor) -> Tensor:
+    def __init__(self, in_features: int, out_features: int, bias: bool = True, *, defer_input: bool = False):
+        super().__init__(in_features, out_features, bias)
+        self.defer_input = defer_input
+
+    def forward(self, *parts: Tensor) -> Tensor:
+        """``parts`` concatenated on the last dim are the input ``(..., in)``; with
+        ``defer_input`` the first part's gradient is the deferred one (an LSTM cell's
+        ``(x, h)``: x's gradient is deferred, h's is needed by the step before)."""
+        head = parts[0]
         if self.tape is None or not torch.is_grad_enabled():
-            return super().forward(x)
-        return _TapedLinear.apply(x, self.weight, self.bias, self.tape)
+            return super().forward(head if len(parts) == 1 else torch.cat(parts, -1))
+        slot = None
+        if self.defer_input and head.requires_grad:
+            slot = _InputSlot(head)
+            self.pending.append(slot)
+            head = head.detach()
+        tail = None if len(parts) == 1 else parts[1] if len(parts) == 2 else torch.cat(parts[1:], -1)
+        y = _TapedLinear.apply(head, self.weight, self.bias, self.tape, tail)
+        return y if slot is None else _SlotGrad.apply(y, slot)
 
 
 def _layers(model: nn.Module) -> list[DeferredLinear]:
@@ -66,18 +126,42 @@ def deferred_weight_grads(model: nn.Module):
     instead of computing weight gradients; call :func:`flush` after ``backward()``."""
     layers = _layers(model)
     for m in layers:
-        m.tape = []
+        m.tape, m.pending = [], []
     try:
         yield
     finally:
         flush(model)
         for m in layers:
-            m.tape = None
+            m.tape = m.pending = None
+
+
+def _backward_pending(layers: list[DeferredLinear]) -> bool:
+    """One round of deferred input gradients: per layer one ``grad_out @ W`` over all its calls,
+    then one backward pass from all those inputs. Returns whether there was any."""
+    xs, grads = [], []
+    for m in layers:
+        slots = [s for s in (m.pending or ()) if s.grad_out is not None]
+        if not slots:
+            continue
+        m.pending[:] = [s for s in m.pending if s.grad_out is None]  # reached by a later round, or never
+        g = torch.cat([s.grad_out.reshape(-1, m.out_features) for s in slots]).to(m.weight.dtype)
+        width = slots[0].x.shape[-1]  # the deferred part: the first ``width`` input features
+        gx = (g @ m.weight[:, :width]).split([s.grad_out[..., 0].numel() for s in slots])
+        xs += [s.x for s in slots]
+        grads += [gi.view(s.x.shape).to(s.x.dtype) for gi, s in zip(gx, slots, strict=True)]
+    if xs:
+        torch.autograd.backward(xs, grads)
+    return bool(xs)
 
 
 def flush(model: nn.Module) -> None:
-    """Turn every recorded ``(grad_out, input)`` into one weight-gradient matmul per layer."""
-    for m in _layers(model):
+    """Finish the deferred input gradients (:func:`_backward_pending`, repeated while it adds
+    more), then turn every recorded ``(grad_out, input)`` into one weight-gradient matmul per
+    layer."""
+    layers = _layers(model)
+    while _backward_pending(layers):
+        pass
+    for m in layers:
         if not m.tape:
             continue
         g = torch.cat([t[0].reshape(-1, t[0].shape[-1]) for t in m.tape]).to(m.weight.dtype)

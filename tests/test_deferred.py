@@ -42,6 +42,21 @@ def test_deferred_weight_grads_equal_autograd():
     assert all(m.tape is None for m in nav.modules() if isinstance(m, DeferredLinear))
 
 
+def test_deferred_input_grads_flow_through_a_two_layer_gcn_and_lstm_layer_0_as_autograd_does():
+    from akgvp.graph.controller import HighLevelController
+
+    _, builder, graphs = toy_setup(channels=16, dim=24)
+    torch.manual_seed(2)
+    nav = create_navigator("akgvp-base", builder.dims, {"hidden": 32, "dropout": 0.0},
+                           controller=HighLevelController(graphs, gcn_layers=2, lambda_init=0.3))
+    assert [m.defer_input for m in nav.modules() if isinstance(m, DeferredLinear)] == [True, True, True, False]
+    plain, deferred = _grads(nav, False), _grads(nav, True)
+    assert plain.keys() == deferred.keys() and "controller.adapt.lam" in plain  # lambda: reached in the last round
+    for k in plain:
+        torch.testing.assert_close(deferred[k], plain[k], rtol=1e-5, atol=1e-6, msg=k)
+    assert deferred["controller.adapt.lam"].abs() > 0 and deferred["controller.gcn.layers.0.weight"].abs().sum() > 0
+
+
 def test_deferred_weight_grads_under_bf16_autocast_match_autograd_to_bf16_precision():
     _, builder, graphs = toy_setup(channels=16, dim=24)
     torch.manual_seed(1)

@@ -92,6 +92,23 @@ def test_reset_of_some_rows_equals_the_full_batch_initial_state():
     assert not torch.equal(got["hl.nodes"], state["hl.nodes"])
 
 
+def test_conv1x1_as_a_matmul_on_small_maps_equals_the_conv_and_its_gradients():
+    from akgvp.policy.common import MATMUL_MAX_POSITIONS, conv1x1
+
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(12, 5, 1)
+    for side in (1, 2, 3):
+        x = torch.randn(4, 12, side, side, requires_grad=True)
+        fast = conv1x1(conv, x)
+        assert (side * side <= MATMUL_MAX_POSITIONS) == (fast.stride() != conv(x).stride())  # matmul only on small maps
+        g = torch.randn_like(fast)
+        grads = torch.autograd.grad(fast, (x, conv.weight, conv.bias), g)
+        want = torch.autograd.grad(conv(x), (x, conv.weight, conv.bias), g)
+        torch.testing.assert_close(fast, conv(x), rtol=1e-5, atol=1e-6)
+        for a, b in zip(grads, want, strict=True):
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
 def test_importing_akgvp_makes_openmp_threads_wait_passively_unless_told_otherwise():
     code = "import akgvp, os; print(os.environ['OMP_WAIT_POLICY'])"
     env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}

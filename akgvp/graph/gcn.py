@@ -27,7 +27,7 @@ class GCN(nn.Module):
         super().__init__()
         if n_layers < 1:
             raise ValueError(f"GCN needs at least one layer, got {n_layers}")
-        self.layers = nn.ModuleList(DeferredLinear(dim, dim, bias=False) for _ in range(n_layers))
+        self.layers = nn.ModuleList(DeferredLinear(dim, dim, bias=False, defer_input=True) for _ in range(n_layers))
 
     def forward(self, x: Tensor, adj_hat: Tensor) -> Tensor:
         """``x (B, M, D)``, ``adj_hat (B, M, M)`` normalised -> ``(B, M, D)``."""

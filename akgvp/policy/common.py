@@ -61,6 +61,22 @@ def weights_init(m: nn.Module) -> None:
             m.bias.data.fill_(0)
 
 
+#: A 1x1 conv over a map of at most this many positions runs as one matmul over the B*H*W rows:
+#: there mkldnn's fixed cost per call (~0.1-0.2 ms fwd, as much again bwd) is most of its time
+#: (the demo's 2x2 maps: 0.48 -> 0.28 ms fwd+bwd per call); on 7x7 maps its blocking wins.
+MATMUL_MAX_POSITIONS: int = 4
+
+
+def conv1x1(conv: nn.Conv2d, x: Tensor) -> Tensor:
+    """``conv(x)`` for a 1x1 ``conv``: ``x (B, C, H, W) -> (B, O, H, W)``, as a matmul on small
+    maps (the same function, sums in another order; a channels-last view of the result)."""
+    b, c, h, w = x.shape
+    if h * w > MATMUL_MAX_POSITIONS:
+        return conv(x)
+    y = F.linear(x.permute(0, 2, 3, 1).reshape(-1, c), conv.weight.view(conv.out_channels, c), conv.bias)
+    return y.view(b, h, w, -1).permute(0, 3, 1, 2)
+
+
 class ImageReducer(nn.Module):
     """f_img ``(B, C, 7, 7)`` -> ``(B, 64, 7, 7)`` by a trainable 1x1 conv + ReLU (released ``conv1``)."""
 
@@ -71,7 +87,7 @@ class ImageReducer(nn.Module):
         self.conv.weight.data.mul_(nn.init.calculate_gain("relu"))
 
     def forward(self, f_img: Tensor) -> Tensor:
-        return F.relu(self.conv(f_img))
+        return F.relu(conv1x1(self.conv, f_img))
 
 
 def one_hot_action(prev_action: Tensor, n_actions: int = 6) -> Tensor:
@@ -125,7 +141,7 @@ class PointwiseFusion(nn.Module):
         self.out_dim = out_channels * side * side
 
     def forward(self, maps: Tensor) -> Tensor:
-        return self.dropout(F.relu(self.conv(maps))).flatten(1)
+        return self.dropout(F.relu(conv1x1(self.conv, maps))).flatten(1)
 
 
 class LSTMStack(nn.Module):
@@ -136,13 +152,13 @@ class LSTMStack(nn.Module):
     ``Linear([x, h] -> 4H)`` per layer: on CPU the backward of ``nn.LSTM`` called step by step
     is ~8x slower than this (measured on this project's 2-core machine). The cells are
     :class:`~akgvp.deferred.DeferredLinear`, so a trainer can batch their weight
-    gradients over a rollout.
+    gradients over a rollout, and layer 0's gradient for ``x`` (not recurrent) too.
     """
 
     def __init__(self, in_dim: int, hidden: int, layers: int):
         super().__init__()
         self.hidden, self.layers = hidden, layers
-        self.cells = nn.ModuleList(DeferredLinear((in_dim if i == 0 else hidden) + hidden, 4 * hidden) for i in range(layers))
+        self.cells = nn.ModuleList(DeferredLinear((in_dim if i == 0 else hidden) + hidden, 4 * hidden, defer_input=i == 0) for i in range(layers))
         k = 1.0 / math.sqrt(hidden)
         for cell in self.cells:
             cell.weight.data.uniform_(-k, k)
@@ -152,7 +168,7 @@ class LSTMStack(nn.Module):
         """Returns the top layer's output ``(B, H)`` and the next ``h, c (B, L, H)``."""
         hs, cs = [], []
         for i, cell in enumerate(self.cells):
-            gi, gf, gg, go = cell(torch.cat([x, h[:, i]], 1)).chunk(4, 1)
+            gi, gf, gg, go = cell(x, h[:, i]).chunk(4, 1)
             ci = torch.sigmoid(gf) * c[:, i] + torch.sigmoid(gi) * torch.tanh(gg)
             x = torch.sigmoid(go) * torch.tanh(ci)
             hs.append(x)
