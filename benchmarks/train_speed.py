@@ -248,7 +248,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", nargs="+", choices=tuple(SHAPES), default=list(SHAPES))
     ap.add_argument("--layouts", nargs="+", default=["1x1", "1x2", "2x1"], help="WORKERSxTHREADS, e.g. 1x1 1x2 2x1")
-    ap.add_argument("--steps", type=int, default=3200, help="training env steps per measurement (paper shapes: x3)")
+    ap.add_argument("--steps", type=int, default=6400,
+                    help="training env steps per measurement (paper shapes: x3); 2x1 splits them over its workers, so fewer make its figure noisy")
     ap.add_argument("--envs", type=int, default=16, help="envs per worker")
     ap.add_argument("--no-bf16", dest="bf16", action="store_false", help="skip the bf16 autocast measurements")
     ap.add_argument("--eval-episodes", type=int, default=1024,

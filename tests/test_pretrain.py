@@ -178,6 +178,9 @@ def test_detector_output_shape_and_range(tiny_detector, tiny_world_root, tmp_pat
     cached = tmp_path / "cache" / det.tag / f"FloorPlan22-{scene.digest[:12]}.npy"
     assert cached.is_file()
     np.testing.assert_array_equal(det.confidences(scene), conf)  # the cached copy
+    fresh = LearnedDetector(out, tmp_path / "cache")
+    np.testing.assert_array_equal(fresh.confidences(scene), conf)
+    assert fresh._net is None  # served from the cache: the network was never built
     # the cache is keyed by the scene's digest: a rebuilt scene of the same name is not served stale rows
     np.save(cached, np.zeros_like(conf, np.float16))
     assert not det.confidences(scene).any()

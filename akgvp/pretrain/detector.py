@@ -128,13 +128,22 @@ class LearnedDetector:
         self.meta = meta
         self.sha = file_sha256(self.path)
         self.thresholds = np.asarray(meta["thresholds"], np.float32)
-        self.net = DetectorNet(int(meta["input_size"]))
-        try:
-            self.net.load_state_dict(state)
-        except RuntimeError as e:
-            raise InputError(self.path, "state_dict", "the detector's weights", str(e)[:200]) from None
-        self.net.eval()
+        self.input_size = int(meta["input_size"])
+        self._state, self._net = state, None
         self.cache_root = None if cache_root is None else Path(cache_root) / self.tag
+
+    @property
+    def net(self) -> DetectorNet:
+        """The network, built on first use: a run whose confidences are all cached never needs it
+        (building it imports torchvision's ResNet, ~1.5 s of every training process's start)."""
+        if self._net is None:
+            net = DetectorNet(self.input_size)
+            try:
+                net.load_state_dict(self._state)
+            except RuntimeError as e:
+                raise InputError(self.path, "state_dict", "the detector's weights", str(e)[:200]) from None
+            self._net, self._state = net.eval(), None
+        return self._net
 
     @property
     def tag(self) -> str:
