@@ -11,8 +11,9 @@ Shapes: ``demo`` = the demo's tiny-scale CLIP features (f_img 512x2x2) and rollo
 (the benchmark measures the navigator + A3C loop, not the feature store or the scene generator).
 Layouts ``WxT`` = W Hogwild worker processes of T torch threads each (``train.workers`` x
 ``train.threads``); 2x1 runs the real :class:`~akgvp.rl.a3c.Learner` in two spawned processes
-on one shared model and shared Adam. Prints env-steps/s by wall clock (and, for one process,
-per CPU-second of this process, which other users' load disturbs less), GFLOP per env step
+on one shared model and shared Adam; ``Nrun`` = N independent one-thread runs side by side,
+each with its own model and Adam (how ``make demo`` uses two cores: two ``workers: 1`` runs).
+Prints env-steps/s by wall clock (and, for one process, per CPU-second of this process, which other users' load disturbs less), GFLOP per env step
 (FlopCounterMode), the achieved share of the same process's fp32 / bf16 matmul roof, and
 evaluation env-steps/s at batch 64. Print ``uptime`` beside the figures: the machine is shared.
 """
@@ -138,21 +139,46 @@ def _hogwild_worker(worker: int, shape: str, envs: int, steps: int, bf16: bool, 
     out.put(time.perf_counter() - t)
 
 
+def _spawn_all(target, arg_lists: list[tuple]) -> list:
+    """Start one spawned process per argument tuple (each gets a start barrier and a result
+    queue appended), wait for all, return their results."""
+    mp = torch.multiprocessing.get_context("spawn")
+    barrier, out = mp.Barrier(len(arg_lists)), mp.Queue()
+    procs = [mp.Process(target=target, args=(*a, barrier, out)) for a in arg_lists]
+    for p in procs:
+        p.start()
+    results = [out.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return results
+
+
 def train_hogwild(shape: str, envs: int, steps: int, bf16: bool, workers: int, threads: int) -> float:
     """Aggregate env-steps/s (wall) of ``workers`` spawned Learner processes on one shared model."""
-    mp = torch.multiprocessing.get_context("spawn")
     _, _, shared = setup(shape)
     shared.share_memory()
     optimizer = SharedAdam(shared.parameters()).share_memory()
-    counter, barrier, out = mp.Value("q", 0), mp.Barrier(workers), mp.Queue()
-    procs = [mp.Process(target=_hogwild_worker, args=(w, shape, envs, steps, bf16, threads, shared, optimizer, counter, barrier, out))
-             for w in range(workers)]
-    for p in procs:
-        p.start()
-    seconds = max(out.get() for _ in procs)
-    for p in procs:
-        p.join()
-    return counter.value / seconds
+    counter = torch.multiprocessing.get_context("spawn").Value("q", 0)
+    seconds = _spawn_all(_hogwild_worker, [(w, shape, envs, steps, bf16, threads, shared, optimizer, counter) for w in range(workers)])
+    return counter.value / max(seconds)
+
+
+def _run_worker(shape: str, envs: int, steps: int, bf16: bool, barrier, out) -> None:
+    torch.set_num_threads(1)
+    world, builder, nav = setup(shape)
+    learner = Learner(run_cfg(shape, envs, bf16), world, builder, nav, nav, SharedAdam(nav.parameters()))
+    learner.run_chunk(0, 0, 1)  # warm-up
+    barrier.wait()
+    t = time.perf_counter()
+    s = learner.run_chunk(1, 0, steps)
+    out.put((s["steps"], time.perf_counter() - t))
+
+
+def train_side_by_side(shape: str, envs: int, steps: int, bf16: bool, runs: int) -> float:
+    """Aggregate env-steps/s (wall) of ``runs`` independent one-thread runs at once, each with its
+    own model and Adam: what ``make demo`` does with two 1-worker runs (``--jobs 2``)."""
+    res = _spawn_all(_run_worker, [(shape, envs, steps // runs, bf16) for _ in range(runs)])
+    return sum(n for n, _ in res) / max(sec for _, sec in res)
 
 
 def eval_speed(shape: str, batch: int, episodes: int, threads: int, device: torch.device, bf16: bool = False) -> tuple[float, float]:
@@ -187,6 +213,9 @@ def competitor() -> subprocess.Popen:
 
 
 def _layout(text: str) -> tuple[int, int]:
+    """``(processes, threads each)`` of ``WxT`` (W Hogwild workers) or ``Nrun`` (N 1-thread runs)."""
+    if text.endswith("run"):
+        return int(text[:-3]), 1
     w, t = text.split("x")
     return int(w), int(t)
 
@@ -201,10 +230,12 @@ def measure_shape(shape: str, args, device: torch.device) -> dict:
         w, t = _layout(text)
         for bf16 in (False, True) if args.bf16 else (False,):
             name = f"{text} {'bf16' if bf16 else 'fp32'}"
-            if w == 1:
+            if text.endswith("run") and device.type == "cpu":
+                wall, extra = train_side_by_side(shape, args.envs, steps, bf16, w), ""
+            elif w == 1:
                 wall, per_cpu = train_one_process(shape, args.envs, steps, bf16, t, device)
                 extra = f"({per_cpu:6.0f} per CPU-s)"
-            elif device.type == "cpu":
+            elif device.type == "cpu" and not text.endswith("run"):
                 wall, extra = train_hogwild(shape, args.envs, steps, bf16, w, t), ""
             else:
                 continue
@@ -234,7 +265,7 @@ def summary(results: dict) -> None:
         print(f"  train {shape:5s} shapes, best {best:9s} {tr[best]:7.0f}/s   >= {TARGETS[shape]:.0f}/s"
               + (f" (or >= {'40% of the bf16' if 'bf16' in best else '60% of the fp32'} roof: {pct:.0f}%)" if shape == "paper" else ""))
         one = [v for k, v in tr.items() if k.startswith("1x1 fp32")]
-        for k in ("1x2 fp32", "2x1 fp32"):
+        for k in ("1x2 fp32", "2x1 fp32", "2run fp32"):
             if one and k in tr:
                 print(f"    {k} / 1x1 fp32 = {tr[k] / one[0]:.2f}x   >= {TARGETS['scaling']}x")
         ev = results[shape].get("eval", {})
@@ -247,7 +278,8 @@ def summary(results: dict) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", nargs="+", choices=tuple(SHAPES), default=list(SHAPES))
-    ap.add_argument("--layouts", nargs="+", default=["1x1", "1x2", "2x1"], help="WORKERSxTHREADS, e.g. 1x1 1x2 2x1")
+    ap.add_argument("--layouts", nargs="+", default=["1x1", "1x2", "2x1", "2run"],
+                    help="WORKERSxTHREADS (Hogwild workers on one model), e.g. 1x1 1x2 2x1, or Nrun: N independent 1-thread runs side by side")
     ap.add_argument("--steps", type=int, default=6400,
                     help="training env steps per measurement (paper shapes: x3); 2x1 splits them over its workers, so fewer make its figure noisy")
     ap.add_argument("--envs", type=int, default=16, help="envs per worker")
