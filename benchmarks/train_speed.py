@@ -13,8 +13,8 @@ Layouts ``WxT`` = W Hogwild worker processes of T torch threads each (``train.wo
 ``train.threads``); 2x1 runs the real :class:`~akgvp.rl.a3c.Learner` in two spawned processes
 on one shared model and shared Adam; ``Nrun`` = N independent one-thread runs side by side,
 each with its own model and Adam (how ``make demo`` uses two cores: two ``workers: 1`` runs).
-Prints env-steps/s by wall clock (and, for one process, per CPU-second of this process, which other users' load disturbs less), GFLOP per env step
-(FlopCounterMode), the achieved share of the same process's fp32 / bf16 matmul roof, and
+Prints env-steps/s by wall clock (and, for one process, per CPU-second of this process, which
+other users' load disturbs less), GFLOP per env step (FlopCounterMode), the achieved share of the same process's fp32 / bf16 matmul roof, and
 evaluation env-steps/s at batch 64. Print ``uptime`` beside the figures: the machine is shared.
 """
 
