@@ -51,7 +51,7 @@ class _TapedLinear(torch.autograd.Function):
         inp, weight = ctx.saved_tensors
         ctx.tape.append((grad_out, inp))
         g, w = grad_out.to(weight.dtype), ctx.width
-        need_x, need_tail = ctx.needs_input_grad[0], len(ctx.needs_input_grad) > 4 and ctx.needs_input_grad[4]
+        need_x, need_tail = ctx.needs_input_grad[0], ctx.needs_input_grad[4]
         if need_x and need_tail:
             gi = (g @ weight).to(inp.dtype)
             return gi[..., :w], None, None, None, gi[..., w:]
@@ -99,20 +99,18 @@ class DeferredLinear(nn.Linear):
         super().__init__(in_features, out_features, bias)
         self.defer_input = defer_input
 
-    def forward(self, *parts: Tensor) -> Tensor:
-        """``parts`` concatenated on the last dim are the input ``(..., in)``; with
-        ``defer_input`` the first part's gradient is the deferred one (an LSTM cell's
-        ``(x, h)``: x's gradient is deferred, h's is needed by the step before)."""
-        head = parts[0]
+    def forward(self, x: Tensor, tail: Tensor | None = None) -> Tensor:
+        """The input is ``x`` or ``[x, tail]`` concatenated on the last dim, ``(..., in)``; with
+        ``defer_input`` x's gradient is the deferred one (an LSTM cell's ``(x, h)``: h's gradient
+        is needed by the step before)."""
         if self.tape is None or not torch.is_grad_enabled():
-            return super().forward(head if len(parts) == 1 else torch.cat(parts, -1))
+            return super().forward(x if tail is None else torch.cat([x, tail], -1))
         slot = None
-        if self.defer_input and head.requires_grad:
-            slot = _InputSlot(head)
+        if self.defer_input and x.requires_grad:
+            slot = _InputSlot(x)
             self.pending.append(slot)
-            head = head.detach()
-        tail = None if len(parts) == 1 else parts[1] if len(parts) == 2 else torch.cat(parts[1:], -1)
-        y = _TapedLinear.apply(head, self.weight, self.bias, self.tape, tail)
+            x = x.detach()
+        y = _TapedLinear.apply(x, self.weight, self.bias, self.tape, tail)
         return y if slot is None else _SlotGrad.apply(y, slot)
 
 

@@ -157,4 +157,3 @@ def make_deterministic(job):
         raise InputError(store, "compute", "features computed in fp32 under --deterministic "
                          "(rebuild them with `akgvp features build --deterministic`)", compute)
     return dataclasses.replace(job, cfg=cfg, digest=digest(cfg))
-
