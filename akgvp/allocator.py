@@ -4,8 +4,8 @@ glibc serves an allocation above its mmap threshold (128 KiB at start, raised by
 has seen freed) with a fresh ``mmap`` and gives it back on ``free``; trimming returns the top of
 the heap to the OS too. Every update of a navigator allocates the same few MB-sized temporaries
 (weight gradients, the rollout's activations), so each update faulted in its memory page by page
-again: ~5.5k minor faults and ~14 ms of kernel time per demo-shape update, which took 169
-instead of 148 ms on this project's 2-core machine (docs/training.md, Speed).
+again: thousands of minor faults per demo-shape update (``AKGVP_MALLOC=default
+benchmarks/train_speed.py`` beside the default shows what that costs on the machine at hand).
 
 :func:`keep_freed_memory` raises the mmap threshold to glibc's maximum (32 MiB on 64-bit) and
 switches trimming off, so freed blocks are reused instead. The cost is that the process keeps

@@ -62,8 +62,8 @@ def weights_init(m: nn.Module) -> None:
 
 
 #: A 1x1 conv over a map of at most this many positions runs as one matmul over the B*H*W rows:
-#: there mkldnn's fixed cost per call (~0.1-0.2 ms fwd, as much again bwd) is most of its time
-#: (the demo's 2x2 maps: 0.48 -> 0.28 ms fwd+bwd per call); on 7x7 maps its blocking wins.
+#: there mkldnn's fixed cost per call, forward and backward, is most of its time (the demo's 2x2
+#: maps); on 7x7 maps its blocking wins (docs/training.md, third profile).
 MATMUL_MAX_POSITIONS: int = 4
 
 

@@ -135,7 +135,7 @@ class LearnedDetector:
     @property
     def net(self) -> DetectorNet:
         """The network, built on first use: a run whose confidences are all cached never needs it
-        (building it imports torchvision's ResNet, ~1.5 s of every training process's start)."""
+        (building it imports torchvision's ResNet, a noticeable part of a training process's start)."""
         if self._net is None:
             net = DetectorNet(self.input_size)
             try:
