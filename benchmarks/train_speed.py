@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 import time
@@ -289,6 +290,9 @@ def main() -> None:
     ap.add_argument("--device", default="cpu", help="auto | cpu | cuda[:N] (2-worker layouts: CPU only)")
     ap.add_argument("--compete", action="store_true", help="run a competing CPU-bound process during the measurements")
     args = ap.parse_args()
+    bad = [x for x in args.layouts if not re.fullmatch(r"[1-9]\d*x[1-9]\d*|[1-9]\d*run", x)]
+    if bad:
+        ap.error(f"--layouts: expected WORKERSxTHREADS (e.g. 2x1) or Nrun (e.g. 2run), got {bad}")
     device = resolve_device(args.device, "--device")
     print(f"CPU {cpu_model()}; uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}; "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
