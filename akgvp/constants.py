@@ -5,6 +5,7 @@ from __future__ import annotations
 #: Action order of the environment and of every navigator's logits (Done = index 5).
 ACTIONS: tuple[str, ...] = ("MoveAhead", "RotateLeft", "RotateRight", "LookDown", "LookUp", "Done")
 MOVE_ACTIONS: tuple[str, ...] = ACTIONS[:5]
+MOVE_AHEAD: int = 0
 DONE: int = 5
 N_ACTIONS: int = 6
 

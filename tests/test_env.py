@@ -99,15 +99,51 @@ def test_training_sampler_is_seeded_and_respects_zero_shot(world):
     assert not {CATEGORY_INDEX[c] for c in ZERO_SHOT_HELD_OUT} & set(starts(5, "seen")[1])
 
 
-def test_shaping_adds_move_bonus_and_progress(world):
-    cfg = RewardConfig(shaping=True)
+def test_released_terms_reward_moves_and_metres_not_turns(world):
+    # the released judge(): +0.01 per MoveAhead, 0.1 x the decrease of the xz distance (m) to the
+    # Fridge (x = 1.5): (0, 0) -> (0.5, 0) -> (1.0, 0) is 1.5 -> 1.0 -> 0.5 m
+    cfg = RewardConfig(move_bonus=0.01, progress=0.1)
     env = VecObjectNav(world, 1, episodes=[fridge_episode()], max_steps=100, rewards=cfg)
     env.reset()
-    _, r, _, _ = env.step(np.array([RIGHT]))  # distance 4 -> 3
-    assert r[0] == pytest.approx(-0.01 + 0.1)
-    env.step(np.array([RIGHT]))
-    _, r, _, _ = env.step(np.array([MOVE]))  # distance 2 -> 1, a successful MoveAhead
-    assert r[0] == pytest.approx(-0.01 + 0.01 + 0.1)
+    got = [float(env.step(np.array([a]))[1][0]) for a in (RIGHT, RIGHT, MOVE, MOVE, DONE)]
+    assert got == pytest.approx([-0.01, -0.01, -0.01 + 0.01 + 0.05, -0.01 + 0.01 + 0.05, 5.0])
+
+
+def test_first_action_earns_no_distance_term_and_moving_away_earns_only_the_step(world):
+    cfg = RewardConfig(move_bonus=0.0, progress=0.1)
+    facing_fridge = 2 * 2  # (0, 0), heading 90 (+x), horizon 0
+    env = VecObjectNav(world, 1, episodes=[Episode("FloorPlan1", "Fridge", facing_fridge, 2)], max_steps=100, rewards=cfg)
+    env.reset()
+    got = [float(env.step(np.array([a]))[1][0]) for a in (MOVE, MOVE, LEFT, LEFT, LEFT, LEFT, MOVE)]
+    # 1.5 -> 1.0 m (first action: no term), 1.0 -> 0.5 m (+0.05), four turns, then 0.5 -> 1.0 m
+    assert got == pytest.approx([-0.01, -0.01 + 0.05, -0.01, -0.01, -0.01, -0.01, -0.01])
+
+
+@pytest.mark.parametrize("navigator", ["akgvp-base", "akgvp-ci", "akgvp-released", "lstde", "hoz", "baseline", "embclip"])
+def test_a_rotation_loop_earns_exactly_the_step_penalty_under_every_rows_reward(world, navigator):
+    from akgvp.rl.config import RunConfig
+
+    cfg = RunConfig(navigator={"name": navigator}).train.rewards
+    assert cfg.move_bonus is not None and cfg.progress is not None  # resolved from the released code
+    env = VecObjectNav(world, 1, episodes=[fridge_episode()], max_steps=100, rewards=cfg)
+    env.reset()
+    loop = [LEFT, RIGHT, RIGHT, LEFT, UP, DOWN, DOWN, UP] * 3
+    got = [float(env.step(np.array([a]))[1][0]) for a in loop]
+    assert got == pytest.approx([cfg.step] * len(loop))
+
+
+def test_released_rewards_follow_each_rows_code_and_explicit_values_win():
+    from akgvp.rl.config import RunConfig
+
+    def terms(name, **rewards):
+        r = RunConfig(navigator={"name": name}, train={"rewards": rewards}).train.rewards
+        return r.move_bonus, r.progress
+
+    assert terms("akgvp-base") == terms("lstde") == terms("akgvp-released") == (0.01, 0.1)
+    assert terms("hoz") == (0.01, 0.0)  # HOZ's judge() has no distance term
+    assert terms("random") == (0.0, 0.0)
+    assert terms("hoz", progress=0.1) == (0.01, 0.1)
+    assert RewardConfig() == RewardConfig(move_bonus=None, progress=None)
 
 
 def test_gymnasium_env_passes_checker_and_matches_vec():

@@ -49,3 +49,17 @@ def test_proximity_reading_counts_the_final_distance_only():
     assert p["SR_prox"] == pytest.approx(2 / 3)
     assert p["SPL_prox"] == pytest.approx((5 / 10 + 7 / 100 + 0) / 3)
     assert p["SR_L5_prox"] == 1.0 and p["SPL_L5_prox"] == pytest.approx((0.5 + 0.07) / 2)
+
+
+def test_behaviour_splits_near_and_far_and_says_how_episodes_ended():
+    from akgvp.envs.metrics import behaviour
+
+    succeeded = np.array([True, False, False, True])
+    moves = np.array([2, 3, 4, 7])
+    actions = [np.array([0, 0, 5]), np.array([1, 5]), np.array([1, 2, 1, 2]), np.array([0, 0, 0, 0, 0, 0, 0, 5])]
+    b = behaviour(succeeded, moves, actions)
+    assert b["SR_near"] == 0.5 and b["SR_far"] == 0.5
+    assert b["mean_length"] == pytest.approx(17 / 4)
+    assert b["done_without_target"] == 0.25 and b["step_limit"] == 0.25
+    assert b["action_0"] == pytest.approx(9 / 17) and b["action_5"] == pytest.approx(3 / 17)
+    assert sum(b[f"action_{i}"] for i in range(6)) == pytest.approx(1.0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -61,9 +63,25 @@ def test_ci_with_random_counterfactual_is_deterministic(setup):
 
 def test_greedy_is_argmax(setup):
     world, builder, episodes, nav = setup
-    rows, traces = run_episodes(nav, world, builder, episodes[:2], EvalConfig(max_steps=6, greedy=True), record=[0])
+    rows, traces = run_episodes(nav, world, builder, episodes[:2], EvalConfig(max_steps=6), record=[0], greedy=True)
     tr = traces[0]
     assert list(tr.probs.argmax(1)) == tr.actions
+
+
+def test_readings_are_validated_and_random_skips_argmax(setup):
+    from pydantic import ValidationError
+
+    from akgvp.rl.evaluate import active_readings
+
+    assert EvalConfig().readings == ("sampled", "argmax")
+    for bad in ((), ("sampled", "sampled"), ("greedy",)):
+        with pytest.raises(ValidationError):
+            EvalConfig(readings=bad)
+    world, builder, episodes, nav = setup
+    assert active_readings(("argmax", "sampled"), nav) == ("argmax", "sampled")
+    walker = create_navigator("random-walk-gated", builder.dims)
+    assert active_readings(("sampled", "argmax"), walker) == ("sampled",)
+    assert active_readings(("argmax",), walker) == ("sampled",)
 
 
 def test_metrics_of_rows(setup):
@@ -138,3 +156,20 @@ def test_scripted_navigator_rows_and_metrics_by_hand():
     m = metrics_of(rows)
     assert m["SR"] == pytest.approx(0.5) and m["SPL"] == pytest.approx(0.4) and m["DTS"] == pytest.approx(0.25)
     assert m["episodes"] == 4
+
+
+def test_shortest_path_ceiling_is_perfect_with_the_oracle_and_crosses_off_unreported_views(setup):
+    world, builder, episodes, _ = setup
+    ceiling = create_navigator("shortest-path-gated", builder.dims)
+    assert ceiling.sampled_only
+    rows, _ = run_episodes(ceiling, world, builder, episodes, EvalConfig(max_steps=60, batch=4), seed=0)
+    assert all(r["success"] for r in rows)
+    assert [r["L"] for r in rows] == [r["L*"] for r in rows]  # shortest paths: SPL 1
+    # a detector that never reports the target: it visits every success state, crossing each off,
+    # then turns until the step limit, never calling Done
+    blind = copy.copy(builder)
+    blind.visible = torch.zeros_like(builder.visible)
+    rows, _ = run_episodes(ceiling, world, blind, episodes, EvalConfig(max_steps=80, batch=4), seed=0)
+    assert not any(r["success"] for r in rows) and all(r["L"] == 80 and "5" not in r["actions"].split() for r in rows)
+    n_views = int(world.category_visible[:, CATEGORY_INDEX[episodes[0].target]].sum())
+    assert n_views > 1 and all(r["actions"].split()[-10:] == ["1"] * 10 for r in rows)

@@ -90,3 +90,24 @@ def test_builder_view_feature_is_the_visible_objects_mean():
     obs = builder(eo)
     assert bool(obs.view_has_object[0])
     np.testing.assert_allclose(obs.view_feature[0].numpy(), builder.store.object_features[CATEGORY_INDEX["Fridge"]], rtol=1e-6)
+
+
+def test_previous_probabilities_are_fed_back_and_zero_where_an_episode_starts():
+    from akgvp.policy.base import create_navigator
+
+    world, builder, graphs = toy_setup()
+    env = VecObjectNav(world, 3, seed=0)
+    eo = env.reset()
+    assert not builder(eo).prev_probs.any()  # nothing fed yet: zeros
+    probs = torch.softmax(torch.randn(3, 6), 1)
+    eo = env.step(np.array([1, 5, 1]))[0]  # row 1 calls Done: its next observation starts an episode
+    assert bool(eo.episode_start[1]) and not bool(eo.episode_start[0])
+    fed = builder(eo, probs).prev_probs
+    assert torch.equal(fed[0], probs[0]) and torch.equal(fed[2], probs[2]) and not fed[1].any()
+    # the released rows read them; AKGVP-Base (paper III-C) reads the one-hot previous action
+    obs = builder(eo, probs)
+    other = builder(eo, torch.softmax(torch.randn(3, 6), 1))
+    for name, reads in (("baseline", True), ("lstde", True), ("akgvp-released", True), ("akgvp-base", False)):
+        nav = create_navigator(name, builder.dims, {}, train_world=world, graphs=graphs)
+        assert nav.act.source == ("probs" if reads else "one-hot")
+        assert torch.equal(nav.act(obs), nav.act(other)) != reads

@@ -198,3 +198,14 @@ def test_cli_run_with_a_bad_spec_writes_nothing(tmp_path: Path, monkeypatch, cap
     assert main(["run", str(bad), "--summary", "summary.json"]) == 2
     assert "variants[0].overrides.train.lrr" in capsys.readouterr().err
     assert sorted(os.listdir(tmp_path)) == ["bad.yaml"]  # no mlflow.db, no runs/, no summary
+
+
+@pytest.mark.parametrize("rel", sorted(PAPER_SPECS))
+def test_the_paper_size_profile_departs_from_no_released_training_setting(rel: str):
+    from akgvp.rl.departures import departures
+
+    spec = S.with_overrides(S.load_spec(ROOT / rel), profile="paper-size")
+    jobs = S.expand(spec, ROOT / rel)
+    assert jobs and all(departures(j.cfg) == [] for j in jobs), {j.variant: departures(j.cfg) for j in jobs if departures(j.cfg)}
+    demo = S.expand(S.load_spec(ROOT / rel), ROOT / rel)  # the demo's small budget does depart, by name
+    assert any(d.key == "lr" for j in demo for d in departures(j.cfg))

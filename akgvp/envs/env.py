@@ -56,7 +56,7 @@ class ObjectNavEnv(gym.Env):
     def step(self, action: int):
         s, a, c = np.array([self.state]), np.array([int(action)]), np.array([self.target])
         nxt, moved, done_called, succ = step_states(self.world, s, a, c)
-        r = float(rewards(self.reward_cfg, self.world, s, nxt, c, a, succ)[0])
+        r = float(rewards(self.reward_cfg, self.world, s, nxt, c, a, succ, first=self.t == 0)[0])
         self.state, self.t = int(nxt[0]), self.t + 1
         terminated = bool(done_called[0])
         truncated = not terminated and self.t >= self.max_steps

@@ -85,3 +85,34 @@ def proximity_summary(shortest_moves: np.ndarray, length: np.ndarray, final_dist
     out["SR_L5_prox"] = float(s[long].mean()) if long.any() else float("nan")
     out["SPL_L5_prox"] = float(sp[long].mean()) if long.any() else float("nan")
     return out
+
+
+#: The "near" bucket of :func:`behaviour`: shortest paths of at most this many moves.
+NEAR_MAX_MOVES: int = 3
+
+
+def behaviour(succeeded: np.ndarray, shortest_moves: np.ndarray, actions: list[np.ndarray],
+              done_action: int = 5) -> dict[str, float]:
+    """How the episodes ended and what was done, as fractions (a row's behaviour summary):
+
+    - ``SR_near`` / ``SR_far``: SR on episodes whose shortest path is <= 3 moves / >= 4 moves
+      (``SR_far`` is the released "L* >= 5" bucket, :func:`long_paths`);
+    - ``mean_length``: actions per episode, Done included;
+    - ``done_without_target``: share of episodes that end by a Done that does not succeed;
+    - ``step_limit``: share that end at the step limit (their last action is not Done);
+    - ``action_<i>``: share of all actions taken that are action ``i`` (0..5, ACTIONS order).
+
+    ``actions``: per episode the ``(L,)`` actions taken."""
+    s = np.asarray(succeeded, dtype=bool)
+    moves = np.asarray(shortest_moves)
+    near = moves <= NEAR_MAX_MOVES
+    last = np.array([int(a[-1]) if len(a) else -1 for a in actions])
+    taken = np.concatenate([np.asarray(a, dtype=np.int64) for a in actions]) if actions else np.zeros(0, np.int64)
+    counts = np.bincount(taken, minlength=done_action + 1)[: done_action + 1]
+    out = {"SR_near": float(s[near].mean()) if near.any() else float("nan"),
+           "SR_far": float(s[~near].mean()) if (~near).any() else float("nan"),
+           "mean_length": float(np.mean([len(a) for a in actions])) if actions else float("nan"),
+           "done_without_target": float(np.mean((last == done_action) & ~s)) if len(s) else float("nan"),
+           "step_limit": float(np.mean(last != done_action)) if len(s) else float("nan")}
+    out.update({f"action_{i}": float(c / max(len(taken), 1)) for i, c in enumerate(counts)})
+    return out

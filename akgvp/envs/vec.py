@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..constants import CATEGORIES, CATEGORY_INDEX, DONE, ROOM_TYPES, ZERO_SHOT_SEEN
+from ..constants import CATEGORIES, CATEGORY_INDEX, DONE, MOVE_AHEAD, ROOM_TYPES, ZERO_SHOT_SEEN
 from ..scenes.world import World
 from ..seeding import rng
 from .config import RewardConfig
@@ -53,15 +53,19 @@ def step_states(world: World, state: np.ndarray, action: np.ndarray, target: np.
 
 
 def rewards(cfg: RewardConfig, world: World, prev: np.ndarray, nxt: np.ndarray, target: np.ndarray,
-            action: np.ndarray, succ: np.ndarray) -> np.ndarray:
-    """Paper rewards (+success / step penalty), plus the released code's shaping if enabled."""
-    r = np.where(succ, cfg.success, cfg.step).astype(np.float32)
-    if cfg.shaping:
-        d_prev = world.distances[prev, target].astype(np.float32)
-        d_now = world.distances[nxt, target].astype(np.float32)
-        r += np.where(~succ & (action == 0) & (nxt != prev), cfg.move_bonus, 0.0)
-        r += np.where(~succ, cfg.progress * np.maximum(d_prev - d_now, 0.0), 0.0).astype(np.float32)
-    return r
+            action: np.ndarray, succ: np.ndarray, first: np.ndarray | bool = False) -> np.ndarray:
+    """Rewards of one step for global states ``prev -> nxt`` (:class:`RewardConfig`): ``success``
+    where Done succeeds, else ``step`` + ``move_bonus`` for a MoveAhead + ``progress`` *
+    max(d_prev - d_now, 0) with d the xz distance to the nearest target instance (0 where
+    ``first``, an episode's first action, as the released ``judge()``). ``(B,)`` float32."""
+    r = np.full(len(prev), cfg.step, np.float32)
+    if cfg.move_bonus:
+        r += np.where(action == MOVE_AHEAD, np.float32(cfg.move_bonus), np.float32(0))
+    if cfg.progress:
+        d = world.nearest_instance_distance
+        gain = np.maximum(d[prev, target] - d[nxt, target], 0.0)
+        r += np.where(first, 0.0, np.float32(cfg.progress) * gain).astype(np.float32)
+    return np.where(succ, np.float32(cfg.success), r).astype(np.float32)
 
 
 class _EpisodeTable:
@@ -167,7 +171,7 @@ class VecObjectNav:
         act = o.active.copy()
         nxt, _, done_called, succ = step_states(w, o.state, a, o.target)
         nxt = np.where(act, nxt, o.state)
-        reward = np.where(act, rewards(self.reward_cfg, w, o.state, nxt, o.target, a, succ), 0.0).astype(np.float32)
+        reward = np.where(act, rewards(self.reward_cfg, w, o.state, nxt, o.target, a, succ, first=o.t == 0), 0.0).astype(np.float32)
         t = o.t + act
         done = act & (done_called | (t >= self.limit))
         dist = w.nearest_instance_distance[nxt, o.target]

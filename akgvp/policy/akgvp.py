@@ -24,7 +24,9 @@ from .common import (
     DROPOUT,
     HIDDEN,
     IMG_REDUCED,
+    RELEASED_REWARD,
     ActionEmbedding,
+    ActionInput,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
@@ -59,6 +61,7 @@ class AKGVPOptions(NavigatorOptions):
     dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
     vector_embed: int = Field(32, ge=1, description="Channels of the tiled f_obj and f_gra maps (our choice; the released code uses 22-channel maps).")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x the detector's report of the target in view (released code's action_at_scale; the paper is silent). Reads Obs.visible, so RunConfig.detector decides what it sees.")
+    prev_action: ActionInput = Field("one-hot", description="What f_act reads: 'one-hot', the previous action as a 6-d one-hot (paper III-C), or 'probs', the previous step's action probabilities (the released code's last_action_probs).")
 
 
 class AKGVPCIOptions(AKGVPOptions):
@@ -96,6 +99,7 @@ class AKGVPBase(Navigator):
     """
 
     name = "akgvp-base"
+    released_reward = RELEASED_REWARD  # nuoxu/AKGVP episodes/basic_episode.py judge()
     Options = AKGVPOptions
 
     def __init__(self, dims: InputDims, opts: AKGVPOptions, *, graphs=None, controller=None, **_context):
@@ -115,7 +119,7 @@ class AKGVPBase(Navigator):
             self.gra = VectorEmbedding(dims.obj_dim, opts.vector_embed)
             ch += opts.vector_embed
         if opts.use_act:
-            self.act = ActionEmbedding(dims.n_actions, ACT_EMBED)
+            self.act = ActionEmbedding(dims.n_actions, ACT_EMBED, opts.prev_action)
             ch += ACT_EMBED
         if ch == 0:
             raise ValueError("akgvp: all four inputs are switched off")
@@ -149,7 +153,7 @@ class AKGVPBase(Navigator):
         if self.opts.use_gra:
             maps["gra"] = tile(self.gra(f_gra), side)
         if self.opts.use_act:
-            maps["act"] = tile(self.act(obs.prev_action), side)
+            maps["act"] = tile(self.act(obs), side)
         return maps
 
     def _decide(self, maps: dict[str, Tensor], state: State) -> tuple[Tensor, Tensor, Tensor, Tensor]:

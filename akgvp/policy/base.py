@@ -43,6 +43,12 @@ class Obs:
     episode_start: Tensor
     #: Optional ``(B, H, W, 3)`` uint8 frames, only for navigators with an unfrozen encoder.
     frames: Tensor | None = None
+    #: ``(B, 6)`` float32 the action probabilities of the row's previous step, detached; zeros at
+    #: an episode's first step (the released agents' ``last_action_probs``). None: not fed back.
+    prev_probs: Tensor | None = None
+    #: ``(B,)`` int64 GLOBAL state index of each row in the world the rows run in (for oracle
+    #: diagnostics only: a navigator that reads it is not a navigator, see ``bind_world``).
+    state: Tensor | None = None
 
     @property
     def batch_size(self) -> int:
@@ -87,6 +93,13 @@ class Navigator(nn.Module, abc.ABC):
 
     name: ClassVar[str] = ""
     Options: ClassVar[type[NavigatorOptions]] = NavigatorOptions
+    #: The reward terms its released code trains with, for the ``None`` fields of
+    #: :class:`akgvp.envs.config.RewardConfig` (``move_bonus``, ``progress``); absent = 0, the
+    #: paper's text. ``docs/navigators.md`` names the released file of every entry.
+    released_reward: ClassVar[dict[str, float]] = {}
+    #: True for a navigator that only acts by sampling (Random, the walker): evaluation skips
+    #: its argmax reading (``EvalConfig.readings``), which would be one constant action.
+    sampled_only: ClassVar[bool] = False
 
     @abc.abstractmethod
     def initial_state(self, obs: Obs) -> State:
@@ -95,6 +108,10 @@ class Navigator(nn.Module, abc.ABC):
     @abc.abstractmethod
     def step(self, obs: Obs, state: State) -> NavOutput:
         """One decision for every row."""
+
+    def bind_world(self, world) -> None:
+        """Called by the episode loops with the :class:`~akgvp.scenes.world.World` the rows run
+        in. Navigators ignore it; only an oracle diagnostic (the shortest-path ceiling) reads it."""
 
     def forward(self, obs: Obs, state: State | None) -> NavOutput:
         if state is None:
@@ -127,6 +144,12 @@ def register_navigator(cls: type[Navigator]) -> type[Navigator]:
         raise ValueError(f"{cls.__name__} has no name")
     _REGISTRY[cls.name] = cls
     return cls
+
+
+def navigator_class(name: str) -> type[Navigator] | None:
+    """The registered class called ``name``, or None."""
+    _import_builtin()
+    return _REGISTRY.get(name)
 
 
 def navigator_names() -> list[str]:

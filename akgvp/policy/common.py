@@ -42,6 +42,13 @@ GRID: int = 7
 
 CounterfactualMode = Literal["zeros", "ones", "random"]
 
+#: The released ``judge()`` of nuoxu/AKGVP and sx-zhang/Layout-based-sTDE
+#: (``episodes/basic_episode.py``): +0.01 for a MoveAhead and 0.1 x the decrease of the distance to
+#: the nearest target instance (:class:`akgvp.envs.config.RewardConfig`).
+RELEASED_REWARD: dict[str, float] = {"move_bonus": 0.01, "progress": 0.1}
+#: sx-zhang/HOZ's ``judge()`` (``episodes/basic_episode.py``): the MoveAhead bonus, no distance term.
+HOZ_REWARD: dict[str, float] = {"move_bonus": 0.01}
+
 
 def norm_col_init(weight: Tensor, std: float = 1.0) -> Tensor:
     """Columns of unit norm scaled by ``std`` (pytorch-a3c ``norm_col_init``), shape as ``weight``."""
@@ -97,17 +104,33 @@ def one_hot_action(prev_action: Tensor, n_actions: int = 6) -> Tensor:
     return oh * valid.unsqueeze(1).float()
 
 
-class ActionEmbedding(nn.Module):
-    """f_act: previous action ``(B,)`` -> one-hot ``(B, 6)`` -> Linear(6, 10) + ReLU ``(B, 10)``."""
+#: What f_act reads: the one-hot previous action (paper III-C) or the previous step's action
+#: probabilities (the released agents feed ``last_action_probs`` to ``embed_action``).
+ActionInput = Literal["one-hot", "probs"]
 
-    def __init__(self, n_actions: int = 6, dim: int = ACT_EMBED):
+
+class ActionEmbedding(nn.Module):
+    """f_act: the previous action as a 6-vector ``(B, 6)`` -> Linear(6, 10) + ReLU ``(B, 10)``.
+
+    ``source="one-hot"``: the one-hot of ``Obs.prev_action`` (zeros before the first action);
+    ``"probs"``: ``Obs.prev_probs``, the previous step's action probabilities (zeros at an
+    episode's first step, and where the loop feeds none back)."""
+
+    def __init__(self, n_actions: int = 6, dim: int = ACT_EMBED, source: ActionInput = "one-hot"):
         super().__init__()
-        self.n_actions = n_actions
+        self.n_actions, self.source = n_actions, source
         self.linear = nn.Linear(n_actions, dim)
         weights_init(self.linear)
 
-    def forward(self, prev_action: Tensor) -> Tensor:
-        return F.relu(self.linear(one_hot_action(prev_action, self.n_actions)))
+    def forward(self, obs) -> Tensor:
+        """``obs``: an :class:`akgvp.policy.base.Obs` (reads ``prev_action`` or ``prev_probs``)."""
+        if self.source == "one-hot":
+            x = one_hot_action(obs.prev_action, self.n_actions)
+        elif obs.prev_probs is None:
+            x = torch.zeros(obs.prev_action.shape[0], self.n_actions, device=obs.prev_action.device)
+        else:
+            x = obs.prev_probs.float()
+        return F.relu(self.linear(x))
 
 
 class VectorEmbedding(nn.Module):

@@ -28,6 +28,9 @@ class EncoderInTheLoop(Navigator):
     def initial_state(self, obs: Obs) -> State:
         return self.navigator.initial_state(obs)
 
+    def bind_world(self, world) -> None:
+        self.navigator.bind_world(world)
+
     def step(self, obs: Obs, state: State) -> NavOutput:
         if obs.frames is None:
             raise ValueError("an unfrozen encoder needs Obs.frames (ObservationBuilder(frames=True))")

@@ -113,7 +113,10 @@ class Learner:
         self.env = VecObjectNav(self.world, self.tc.envs_per_worker, train_targets="seen" if self.tc.zero_shot else "all",
                                 max_steps=self.tc.max_episode_steps, rewards=self.tc.rewards, seed=s)
         self.env_obs = self.env.reset()
+        if hasattr(self.local, "bind_world"):
+            self.local.bind_world(self.world)
         self.nav_state = None
+        self.prev_probs = None  # (B, 6) the last step's action probabilities, fed back detached
         self.stats = {"episodes": 0, "successes": 0, "reward": 0.0, "length": 0, "updates": 0, "loss": 0.0}
         self._ep_reward = np.zeros(self.tc.envs_per_worker, np.float64)
 
@@ -135,8 +138,9 @@ class Learner:
 
     def _rollout_step(self, lps: list, ents: list, vals: list, rews: list, dones: list) -> None:
         """One step of all B episodes: act, step the env, append the loss terms of the step."""
-        out = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state)
+        out = self.local(to_device(self.builder(self.env_obs, self.prev_probs), self.device), self.nav_state)
         a, lp, ent = self._act(out.logits)
+        self.prev_probs = torch.softmax(out.logits.detach().float(), 1)
         self.env_obs, r, done, info = self.env.step(a.cpu().numpy())
         lps.append(lp), ents.append(ent), vals.append(out.value.float())
         rews.append(torch.from_numpy(r)), dones.append(torch.from_numpy(done))
@@ -150,7 +154,7 @@ class Learner:
             for _ in range(self.tc.rollout):
                 self._rollout_step(lps, ents, vals, rews, dones)
             with torch.no_grad():
-                bootstrap = self.local(to_device(self.builder(self.env_obs), self.device), self.nav_state).value.float()
+                bootstrap = self.local(to_device(self.builder(self.env_obs, self.prev_probs), self.device), self.nav_state).value.float()
         self.nav_state = {k: v.detach() for k, v in self.nav_state.items()}
         tc, dev = self.tc, self.device
         return a3c_loss(torch.stack(lps), torch.stack(ents), torch.stack(vals), torch.stack(rews).to(dev), torch.stack(dones).to(dev),

@@ -74,7 +74,7 @@ def _evaluate(args) -> int:
         cfg = RunConfig.model_validate_json(cfg_path.read_text())
     except ValidationError as e:
         raise InputError(cfg_path, ".".join(map(str, e.errors()[0]["loc"])), e.errors()[0]["msg"]) from None
-    update = {k: v for k, v in {"episodes": args.episodes, "greedy": True if args.greedy else None}.items() if v is not None}
+    update = {k: v for k, v in {"episodes": args.episodes, "readings": _readings(args.readings)}.items() if v is not None}
     cfg = cfg.model_copy(update={"eval": cfg.eval.model_copy(update=update)})
     if args.seed is not None:
         cfg = cfg.model_copy(update={"seed": args.seed})
@@ -95,6 +95,18 @@ def _evaluate(args) -> int:
         stats = record_traces(cfg, result.traces, out / "episodes.rrd")
         print(f"Rerun recording: {out / 'episodes.rrd'} ({stats.bytes} bytes, {stats.steps} steps)")
     return 0
+
+
+def _readings(text: str | None) -> tuple[str, ...] | None:
+    """``"sampled,argmax" -> ("sampled", "argmax")``; anything else is an InputError naming ``--readings``."""
+    from .config import READINGS
+
+    if text is None:
+        return None
+    out = tuple(x.strip() for x in text.split(","))
+    if not out or any(r not in READINGS for r in out) or len(set(out)) != len(out):
+        raise InputError(None, "--readings", f"distinct comma-separated readings among {', '.join(READINGS)}", text)
+    return out
 
 
 def _record_indices(text: str | None) -> list[int] | None:
@@ -121,7 +133,7 @@ def register(subparsers) -> None:
     e.add_argument("--run-dir", required=True, help="a trained run folder")
     e.add_argument("--checkpoint", default="best", help="best | last | PATH (default best-on-val)")
     e.add_argument("--episodes", choices=("test", "val", "zeroshot-test", "val-seen"), default=None, help="episode list (default: the run's eval.episodes)")
-    e.add_argument("--greedy", action="store_true", help="argmax actions instead of sampling")
+    e.add_argument("--readings", default=None, help="comma-separated readings of the policy, the first primary: sampled,argmax (default: the run's eval.readings)")
     e.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
     e.add_argument("--record", default=None, help="comma-separated episode indices to record to <out>/episodes.rrd (Rerun)")
     e.add_argument("--out", default=None, help="output folder (default RUN/eval/<episodes>-<checkpoint>)")

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 from typing import Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..envs.config import RewardConfig
 
 #: What stands where the papers ran a detector (see ``RunConfig.detector``).
 Detector = Literal["oracle", "none", "learned"]
 DETECTORS: tuple[str, ...] = get_args(Detector)
+#: How actions are read from the policy at evaluation (see ``EvalConfig.readings``).
+Reading = Literal["sampled", "argmax"]
+READINGS: tuple[str, ...] = get_args(Reading)
 #: Encoder architecture scales (see ``EncoderConfig.scale``).
 EncoderScale = Literal["auto", "full", "tiny"]
 ENCODER_SCALES: tuple[str, ...] = get_args(EncoderScale)
@@ -77,10 +80,17 @@ class EvalConfig(_Model):
     episodes: Literal["test", "val", "zeroshot-test", "val-seen"] = Field("test", description="Which fixed episode list (val-seen: val episodes of the 16 seen categories, the zero-shot family's model selection).")
     max_steps: int = Field(100, ge=1, description="Episode limit at evaluation.")
     max_steps_living_room: int = Field(200, ge=1, description="Episode limit in living rooms.")
-    greedy: bool = Field(False, description="argmax actions instead of sampling (the released code samples).")
+    readings: tuple[Reading, ...] = Field(("sampled", "argmax"), min_length=1, description="How actions are read from the policy at test time, each a full evaluation of the list: 'sampled' (multinomial, as the released code trains, and as a random walker must act) and 'argmax' (as the released code validates and tests: agents/agent.py action(training=False)). The first is the primary reading (metrics SR, SPL, ...; episodes.csv); the others add metrics with the suffix _<reading> (SR_argmax, ...) and episodes-<reading>.csv. Validation (checkpoint selection) uses the primary reading. Navigators that only sample (Random, the walker) skip argmax.")
     batch: int = Field(64, ge=1, description="Episodes stepped at once.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward at evaluation (faster on AMX CPUs; numbers differ slightly from fp32).")
     proximity_success: bool = Field(False, description="Also report the paper's second success reading (IV-B, 'successful without discrimination' within 1.5 m of the goal when the episode ends): metrics SR_prox, SPL_prox, SR_L5_prox, SPL_L5_prox.")
+
+    @field_validator("readings")
+    @classmethod
+    def _distinct(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        if len(set(v)) != len(v):
+            raise ValueError(f"each reading at most once, got {list(v)}")
+        return v
 
 
 class RunConfig(_Model):
@@ -96,3 +106,15 @@ class RunConfig(_Model):
     detector: Detector = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action; 'learned' = the detector pre-trained on the in-world corpus (`akgvp pretrain detector`, file: detector_weights) at its thresholds. EmbCLIP and Random never read it.")
     detector_weights: str | None = Field(None, description="Weights file of the learned detector (detector: learned); default <data>/<world>/<profile>/pretrained/detector.pt.")
     seed: int = Field(0, ge=0, le=2**32 - 1, strict=True, description="Seed of everything in this run (an integer 0 ... 2**32 - 1, as numpy takes it).")
+
+    @model_validator(mode="after")
+    def _released_rewards(self) -> RunConfig:
+        """Fill the reward terms left ``None`` with the navigator's released values, so a
+        validated config always holds the numbers it trains with (and hashes equal however it
+        was spelled)."""
+        from ..policy.base import navigator_class
+
+        cls = navigator_class(self.navigator.name)
+        if cls is not None:
+            self.train.rewards = self.train.rewards.resolved(cls.released_reward)
+        return self

@@ -4,9 +4,14 @@
 Episodes are stepped in batches with :class:`~akgvp.envs.vec.VecObjectNav` (each listed episode
 runs exactly once), at most ``max_steps`` actions (``max_steps_living_room`` in living rooms).
 
-Actions are *sampled* from the policy by default, as the released code does (its evaluation
-draws ``multinomial(softmax(logits))``): the policy is trained stochastic and greedy argmax
-tends to loop (e.g. rotating forever) where sampling escapes. ``greedy: true`` gives argmax.
+Each evaluation has one or more *readings* of the policy (``EvalConfig.readings``), each a full
+pass over the list: ``sampled`` draws the action from the policy's distribution, ``argmax``
+takes its most likely action, as the released code validates and tests
+(``agents/agent.py`` ``action(training=False)``, called so by ``runners/a3c_val.py``). Both
+are reported: argmax is the released reading, and sampled is the one a random walker (the
+yardstick) must use and the one under which a policy that has not learnt to break its loops
+still reaches targets. The first reading is the primary one (metrics ``SR``, ...,
+``episodes.csv``); the others carry a suffix (``SR_argmax``, ``episodes-argmax.csv``).
 Sampling uses the Gumbel-max trick with noise drawn from
 ``rng(seed, "eval", scene, target, start, index)`` per episode, so an episode's actions do not depend on the batch size or on which slot it ran in:
 the same checkpoint and seed give identical numbers.
@@ -25,7 +30,7 @@ import numpy as np
 import torch
 
 from ..constants import ROOM_TYPES
-from ..envs.metrics import proximity_summary, summarize
+from ..envs.metrics import behaviour, proximity_summary, summarize
 from ..envs.trace import EpisodeTrace
 from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
@@ -87,18 +92,23 @@ def _zone(info: dict | None, key: str, i: int) -> int:
 
 def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: EvalConfig, *, seed: int = 0,
                  record: list[int] | None = None, bf16: bool = False, navigator: str = "",
-                 tde: list[np.ndarray] | None = None, ids: list[int] | None = None) -> tuple[list[dict], list[EpisodeTrace]]:
-    """Run every episode once; returns per-episode rows (in list order) and traces of ``record``.
+                 tde: list[np.ndarray] | None = None, ids: list[int] | None = None,
+                 greedy: bool = False) -> tuple[list[dict], list[EpisodeTrace]]:
+    """Run every episode once, actions sampled (``greedy``: argmax); returns per-episode rows (in
+    list order) and traces of ``record``.
     With ``tde`` (a list), the navigator's per-step ``info["tde_scale"]`` of the active rows is
     appended to it. ``ids``: each episode's index in the fixed list when ``episodes`` is a part of
     it (default 0..n-1); the noise, ``record`` and the rows' ``episode`` use it, so a part replays
     those episodes of the full list."""
     was_training = model.training
     model.eval()
+    if hasattr(model, "bind_world"):
+        model.bind_world(world)
     torch.manual_seed(seed)
     record_set = set(record or [])
     env = VecObjectNav(world, min(ec.batch, len(episodes)), episodes=episodes, max_steps=_limits(ec), seed=seed)
     obs, state = env.reset(), None
+    prev_probs = torch.zeros(env.n, 6)  # each slot's last action probabilities, fed back (Obs.prev_probs)
     slots: list[_Slot | None] = [None] * env.n
     rows: list[dict] = []
     traces: list[EpisodeTrace] = []
@@ -107,7 +117,7 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
     def open_slot(i: int) -> None:
         e = int(env.episode_id[i])
         ep, index = episodes[e], (ids[e] if ids is not None else e)
-        noise = None if ec.greedy else rng(seed, "eval", ep.scene, ep.target, ep.start, index).gumbel(size=(horizon, 6))
+        noise = None if greedy else rng(seed, "eval", ep.scene, ep.target, ep.start, index).gumbel(size=(horizon, 6))
         slots[i] = _Slot(e, world.local(int(obs.state[i]))[1], noise, index in record_set, index)
 
     for i in np.flatnonzero(obs.active):
@@ -115,12 +125,14 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
     with torch.no_grad(), autocast(model_device(model), bf16):  # one block: weights cast once
         while not env.finished:
             act = np.flatnonzero(obs.active)  # finished slots are left out of the forward pass
-            out, state = _forward(model, builder, obs, state, act)
+            out, state = _forward(model, builder, obs, state, act, prev_probs)
             if tde is not None and out.info and "tde_scale" in out.info:
                 tde.append(out.info["tde_scale"].float().reshape(-1).cpu().numpy().copy())
             actions = np.zeros(env.n, dtype=np.int64)
-            actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], ec.greedy)
-            probs = torch.softmax(out.logits.float(), 1).cpu().numpy()
+            actions[act] = _choose(out.logits, [slots[i] for i in act], obs.t[act], greedy)
+            probs_t = torch.softmax(out.logits.float(), 1).cpu()
+            prev_probs[torch.from_numpy(act)] = probs_t
+            probs = probs_t.numpy()
             post = step_states(world, obs.state, actions, obs.target)[0] - world.offsets[obs.scene]
             nxt, reward, done, info = env.step(actions)
             for j, i in enumerate(act):
@@ -139,16 +151,17 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
     return rows, traces
 
 
-def _forward(model, builder, obs, state, act: np.ndarray):
-    """The navigator on the rows ``act`` only; returns its output and the full-batch state."""
+def _forward(model, builder, obs, state, act: np.ndarray, prev_probs: torch.Tensor):
+    """The navigator on the rows ``act`` only; returns its output and the full-batch state.
+    ``prev_probs (n, 6)``: every slot's last action probabilities."""
     dev = model_device(model)
     if len(act) == len(obs.active):  # every slot active: no gather / scatter of the state
-        out = model(to_device(builder(obs), dev), state)
+        out = model(to_device(builder(obs, prev_probs), dev), state)
         return out, dict(out.state)
     sub = dataclasses.replace(obs, **{f.name: getattr(obs, f.name)[act] for f in dataclasses.fields(obs)})
     rows = torch.from_numpy(act).to(dev)
     sub_state = None if state is None else {k: v[rows] for k, v in state.items()}
-    out = model(to_device(builder(sub), dev), sub_state)
+    out = model(to_device(builder(sub, prev_probs[torch.from_numpy(act)]), dev), sub_state)
     if state is None:
         return out, dict(out.state)
     for k, v in out.state.items():
@@ -188,10 +201,12 @@ def _trace(slot: _Slot, ep, success: bool, navigator: str) -> EpisodeTrace:
 
 
 def metrics_of(rows: list[dict], proximity: bool = False) -> dict[str, float]:
-    """SR, SPL, DTS, SR_L5, SPL_L5 of per-episode rows (:func:`akgvp.envs.metrics.summarize`);
+    """SR, SPL, DTS, SR_L5, SPL_L5 of per-episode rows (:func:`akgvp.envs.metrics.summarize`) and
+    how they ended (:func:`akgvp.envs.metrics.behaviour`);
     with ``proximity`` also the second success reading (``SR_prox`` ..., :func:`proximity_summary`)."""
     col = {k: np.array([r[k] for r in rows]) for k in ("success", "shortest_moves", "L", "final_distance")}
     out = summarize(col["success"], col["shortest_moves"], col["L"], col["final_distance"])
+    out.update(behaviour(col["success"], col["shortest_moves"], [np.array(r["actions"].split(), dtype=np.int64) for r in rows]))
     if proximity:
         out.update(proximity_summary(col["shortest_moves"], col["L"], col["final_distance"]))
     return out
@@ -210,11 +225,13 @@ def write_csv(path: Path, rows: list[dict]) -> Path:
 
 def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None,
              threads: int | None = None, only: list[int] | None = None) -> EvalResult:
-    """Evaluate ``checkpoint`` on ``cfg.eval.episodes``; writes ``episodes.csv`` and ``metrics.json``
-    under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` => identical numbers, whatever
-    the torch thread count (``threads``; default: every CPU that other work leaves free,
-    :func:`akgvp.rl.layout.eval_threads`). ``only``: just these indices of the list, each with its
-    own noise (the metrics are then of those episodes alone; ``akgvp.viz``'s replays)."""
+    """Evaluate ``checkpoint`` on ``cfg.eval.episodes`` in each of ``cfg.eval.readings`` (module
+    docstring); writes ``episodes.csv`` (primary reading), ``episodes-<reading>.csv`` (the others)
+    and ``metrics.json`` under ``out_dir``. Deterministic: same checkpoint + ``cfg.seed`` =>
+    identical numbers, whatever the torch thread count (``threads``; default: every CPU that other
+    work leaves free, :func:`akgvp.rl.layout.eval_threads`). ``only``: just these indices of the
+    list, each with its own noise, primary reading only (the metrics are then of those episodes
+    alone; ``akgvp.viz``'s replays)."""
     from .context import open_episodes, open_training
 
     ckpt = load_checkpoint(checkpoint)
@@ -226,20 +243,37 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     if only is not None:
         ids = sorted(set(only))
         episodes = [episodes[i] for i in ids]
-    tde: list[np.ndarray] = []
+    readings = active_readings(cfg.eval.readings[:1] if only is not None else cfg.eval.readings, model)
     threads, why = (threads, f"{threads} torch thread(s), as asked") if threads else eval_threads(os.cpu_count() or 1)
-    with torch_threads(threads):
-        rows, traces = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed, record=record,
-                                    bf16=cfg.eval.bf16, navigator=cfg.navigator.name, tde=tde, ids=ids)
-    metrics = metrics_of(rows, cfg.eval.proximity_success)
     out_dir = Path(out_dir)
+    metrics: dict[str, float] = {}
+    tde: list[np.ndarray] = []
+    for k, reading in enumerate(readings):
+        with torch_threads(threads):
+            rows_k, traces_k = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed,
+                                            record=record if k == 0 else None, bf16=cfg.eval.bf16,
+                                            navigator=cfg.navigator.name, tde=tde if k == 0 else None, ids=ids,
+                                            greedy=reading == "argmax")
+        suffix = "" if k == 0 else f"_{reading}"
+        metrics.update({f"{m}{suffix}": v for m, v in metrics_of(rows_k, cfg.eval.proximity_success).items()})
+        path_k = write_csv(out_dir / ("episodes.csv" if k == 0 else f"episodes-{reading}.csv"), rows_k)
+        if k == 0:
+            rows, traces, path = rows_k, traces_k, path_k
     scale = np.concatenate(tde) if tde else np.zeros(0, np.float32)
-    artifacts: list[Path] = []
+    artifacts: list[Path] = [out_dir / f"episodes-{r}.csv" for r in readings[1:]]
     if len(scale):
         metrics.update(summarize_tde(scale))
-        artifacts = write_tde(out_dir, scale, f"{cfg.navigator.name} on {cfg.eval.episodes}: per-step TDE scale")
-    path = write_csv(out_dir / "episodes.csv", rows)
+        artifacts += write_tde(out_dir, scale, f"{cfg.navigator.name} on {cfg.eval.episodes}: per-step TDE scale")
     atomic_write_json(out_dir / "metrics.json", {"metrics": metrics, "checkpoint": str(checkpoint),
                                                  "episodes": cfg.eval.episodes, "seed": cfg.seed,
+                                                 "readings": list(readings),
                                                  "steps": int(ckpt["counters"].get("steps", 0))})
     return EvalResult(metrics, path, traces, rows, artifacts, scale, threads=why)
+
+
+def active_readings(readings: tuple[str, ...], model: torch.nn.Module) -> tuple[str, ...]:
+    """``readings`` without argmax for a navigator that only samples (Random, the walker: their
+    argmax is a constant action, not a reading of a policy)."""
+    if getattr(model, "sampled_only", False):
+        return tuple(r for r in readings if r != "argmax") or ("sampled",)
+    return tuple(readings)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..constants import CATEGORY_INDEX
+from ..constants import CATEGORY_INDEX, N_ACTIONS
 from ..envs.vec import EnvObs
 from ..policy.base import InputDims, Obs
 from ..scenes.world import World
@@ -68,7 +68,9 @@ class ObservationBuilder:
         c, h, _ = (int(x) for x in self.store.image_shape)
         return InputDims(img_channels=c, img_size=h, obj_dim=int(self.object_features.shape[1]))
 
-    def __call__(self, env_obs: EnvObs) -> Obs:
+    def __call__(self, env_obs: EnvObs, prev_probs: torch.Tensor | None = None) -> Obs:
+        """``prev_probs (B, 6)``: each row's action probabilities of its previous step (detached),
+        as the acting loop last computed them; rows whose episode starts get zeros."""
         g = np.asarray(env_obs.state, dtype=np.int64)
         gt = torch.from_numpy(g)
         target = torch.from_numpy(np.asarray(env_obs.target, dtype=np.int64))
@@ -84,6 +86,8 @@ class ObservationBuilder:
             view_has_object=self.view_has_object[gt],
             episode_start=torch.from_numpy(np.asarray(env_obs.episode_start, dtype=bool)),
             frames=self.gather_frames(g) if self.frames else None,
+            prev_probs=_fed_back(prev_probs, env_obs.episode_start, len(g)),
+            state=gt,
         )
 
     def gather_frames(self, g: np.ndarray) -> torch.Tensor:
@@ -92,3 +96,11 @@ class ObservationBuilder:
         scene = w.scene_of_state[g]
         local = g - w.offsets[scene]
         return torch.from_numpy(np.stack([w.scenes[i].frames[s] for i, s in zip(scene, local, strict=True)]))
+
+
+def _fed_back(prev_probs: torch.Tensor | None, episode_start: np.ndarray, n: int) -> torch.Tensor:
+    """``(B, 6)`` float32 previous-step probabilities, zero where an episode starts (or none fed)."""
+    if prev_probs is None:
+        return torch.zeros(n, N_ACTIONS)
+    start = torch.from_numpy(np.asarray(episode_start, dtype=bool))
+    return prev_probs.detach().float().cpu().masked_fill(start[:, None], 0.0)

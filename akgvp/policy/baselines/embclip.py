@@ -8,6 +8,7 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ..common import RELEASED_REWARD
 
 
 class EmbCLIPOptions(NavigatorOptions):
@@ -42,6 +43,7 @@ class EmbCLIPNavigator(Navigator):
     """
 
     name = "embclip"
+    released_reward = RELEASED_REWARD  # trained beside the family with its reward (AllenAct's differs, docs/navigators.md)
     Options = EmbCLIPOptions
 
     def __init__(self, dims: InputDims, opts: EmbCLIPOptions, **_context):

@@ -16,8 +16,10 @@ from ..common import (
     ACT_EMBED,
     DROPOUT,
     HIDDEN,
+    HOZ_REWARD,
     IMG_REDUCED,
     ActionEmbedding,
+    ActionInput,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
@@ -39,6 +41,7 @@ class HOZOptions(NavigatorOptions):
     zones: int = Field(8, ge=2, description="Zones per room when the graph is built from the world context (HOZ: 8).")
     epsilon: float = Field(0.5, gt=0, description="Eq.-3 adjacency distance (m) when built from the world context.")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
+    prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")
 
 
 def _is_discrete(graphs) -> bool:
@@ -109,6 +112,7 @@ class HOZNavigator(Navigator):
     """
 
     name = "hoz"
+    released_reward = HOZ_REWARD  # sx-zhang/HOZ episodes/basic_episode.py judge(): no distance term
     Options = HOZOptions
 
     def __init__(self, dims: InputDims, opts: HOZOptions, *, controller=None, discrete_graphs=None, graphs=None,
@@ -123,7 +127,7 @@ class HOZNavigator(Navigator):
         gra = self.controller.dim
         self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
         self.target = RowMaps(2, mlp=True, relu=True, side=dims.img_size)
-        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED)
+        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED, opts.prev_action)
         self.img_dropout = nn.Dropout(opts.dropout)
         ch = IMG_REDUCED + dims.n_categories + ACT_EMBED + len(ROOM_TYPES) + gra
         self.fusion = PointwiseFusion(ch, IMG_REDUCED, opts.dropout, dims.img_size)
@@ -146,7 +150,7 @@ class HOZNavigator(Navigator):
         maps = [
             self.img_dropout(self.img(obs.f_img)),
             self.target(detection_rows(obs, self.dims.n_categories)),
-            tile(self.act(obs.prev_action), side),
+            tile(self.act(obs), side),
             tile(scene, side),
             tile(f_gra.float(), side),
         ]

@@ -15,7 +15,9 @@ from ..common import (
     DROPOUT,
     HIDDEN,
     IMG_REDUCED,
+    RELEASED_REWARD,
     ActionEmbedding,
+    ActionInput,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
@@ -53,6 +55,7 @@ class LSTDEOptions(NavigatorOptions):
     update_scale: float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view (released update_co 5.0).")
     memory: int = Field(MEMORY, ge=1, description="Views remembered for novelty (released stack_length 20; 1 reproduces its slot-0 overwrite).")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
+    prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")
 
 
 @register_navigator
@@ -83,6 +86,7 @@ class LSTDENavigator(Navigator):
     """
 
     name = "lstde"
+    released_reward = RELEASED_REWARD  # sx-zhang/Layout-based-sTDE episodes/basic_episode.py judge()
     Options = LSTDEOptions
     #: Whether each detection row carries the target's object feature (released AKGVP) or not.
     text_rows: bool = False
@@ -97,7 +101,7 @@ class LSTDENavigator(Navigator):
         self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
         self.exp_maps = RowMaps(row, mlp=True, relu=True, side=dims.img_size)
         self.ind_maps = RowMaps(row, mlp=True, relu=False, side=dims.img_size)
-        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED)
+        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED, opts.prev_action)
         self.img_dropout = nn.Dropout(opts.dropout)
         self.fusion = PointwiseFusion(IMG_REDUCED + 2 * dims.n_categories + ACT_EMBED, IMG_REDUCED, opts.dropout, dims.img_size)
         self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
@@ -112,7 +116,7 @@ class LSTDENavigator(Navigator):
         rows = detection_rows(obs, self.dims.n_categories, self.text_rows)
         w = attention_weights(alpha, obs.target)
         return {"img": self.img(obs.f_img), "exp": self.exp_maps(rows * w.unsqueeze(-1)),
-                "ind": self.ind_maps(rows), "act": tile(self.act(obs.prev_action), self.dims.img_size)}
+                "ind": self.ind_maps(rows), "act": tile(self.act(obs), self.dims.img_size)}
 
     def _decide(self, maps: dict[str, Tensor], state: State) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         x = torch.cat([self.img_dropout(maps["img"]), maps["exp"], maps["ind"], maps["act"]], 1)

@@ -24,6 +24,7 @@ class RandomNavigator(Navigator):
 
     name = "random"
     Options = NavigatorOptions
+    sampled_only = True
 
     def __init__(self, dims: InputDims, opts: NavigatorOptions, **_context):
         super().__init__()

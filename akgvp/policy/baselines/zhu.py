@@ -14,7 +14,9 @@ from ..common import (
     DROPOUT,
     HIDDEN,
     IMG_REDUCED,
+    RELEASED_REWARD,
     ActionEmbedding,
+    ActionInput,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
@@ -29,6 +31,7 @@ class BaselineOptions(NavigatorOptions):
     hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
     lstm_layers: int = Field(2, ge=1, description="LSTM layers (released: 2).")
     dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+    prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")
 
 
 @register_navigator
@@ -53,6 +56,7 @@ class BaselineNavigator(Navigator):
     """
 
     name = "baseline"
+    released_reward = RELEASED_REWARD  # the AKGVP / L-sTDE repos train it with their judge()
     Options = BaselineOptions
 
     def __init__(self, dims: InputDims, opts: BaselineOptions, **_context):
@@ -60,7 +64,7 @@ class BaselineNavigator(Navigator):
         self.opts, self.dims = opts, dims
         self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
         self.target = RowMaps(2, mlp=False, side=dims.img_size)
-        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED)
+        self.act = ActionEmbedding(dims.n_actions, ACT_EMBED, opts.prev_action)
         self.img_dropout = nn.Dropout(opts.dropout)
         self.fusion = PointwiseFusion(IMG_REDUCED + dims.n_categories + ACT_EMBED, IMG_REDUCED, opts.dropout, dims.img_size)
         self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
@@ -72,7 +76,7 @@ class BaselineNavigator(Navigator):
         maps = [
             self.img_dropout(self.img(obs.f_img)),
             self.target(detection_rows(obs, self.dims.n_categories)),
-            tile(self.act(obs.prev_action), self.dims.img_size),
+            tile(self.act(obs), self.dims.img_size),
         ]
         logits, value, h, c = self.core(self.fusion(torch.cat(maps, 1)), state["h"], state["c"])
         return NavOutput(logits, value, {"h": h, "c": c})
