@@ -367,7 +367,7 @@ def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(m
     """Two runs on a new database insert the same dataset rows; the loser retries and links them."""
     from mlflow.exceptions import MlflowException
 
-    from akgvp.harness import conventions
+    from akgvp.harness import parents as conventions
 
     monkeypatch.setattr(conventions, "run_datasets", lambda cfg: ["ds"])
 

@@ -129,7 +129,7 @@ def test_kill_9_of_one_worker_ends_only_its_run(rig, tmp_path: Path):
 
 
 def test_a_dead_runners_claims_are_reaped_and_queued_runs_are_not_running(rig):
-    from akgvp.harness.claims import ClaimTable, Owner, claim, claims_path, reap
+    from akgvp.harness.leases import ClaimTable, Owner, claim, claims_path, reap
 
     jobs, uri, runs_root = rig
     t = Tracking(uri)

@@ -87,7 +87,7 @@ def _print_ui_hint(uri: str | None, families: list[str]) -> None:
 
 def cmd_tables(args: argparse.Namespace) -> int:
     from . import tables
-    from .conventions import log_tables_to_parents
+    from .parents import log_tables_to_parents
     from .tracking import Tracking, default_tracking_uri
 
     uri = default_tracking_uri(args.tracking_uri)

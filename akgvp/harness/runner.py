@@ -1,13 +1,13 @@
 """Run the experiment matrix: variants x seeds, in local worker processes or on a Ray cluster.
 
 Everything goes through :func:`run_one` (train, evaluate, log to one MLflow run). Right before a
-run starts, the runner claims its digest (:mod:`akgvp.harness.claims`, atomic across processes)
+run starts, the runner claims its digest (:mod:`akgvp.harness.leases`, atomic across processes)
 and decides whether it is skipped (its digest FINISHED), reused (FINISHED in another family),
 resumed (an unfinished MLflow run with its digest exists: same run id, ``train(..., resume=True)``
 in the same run folder) or new — so a rerun after ``kill -9`` duplicates and loses nothing, and
 two runners on one store run each digest once. Workers die with the parent (Linux
 ``PR_SET_PDEATHSIG``), so a killed runner leaves no orphan logging on; a run's error comes back
-to the runner intact (:mod:`akgvp.harness.dispatch`), and a worker that dies ends only its run.
+to the runner intact (:mod:`akgvp.harness.executors`), and a worker that dies ends only its run.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from ..io import atomic_write_json
 from ..rl.config import RunConfig
 from ..spec import RunJob
 from .artifacts import drop_local_copies
-from .conventions import final_metrics, link_and_summarize
+from .parents import final_metrics, link_and_summarize
 from .recordings import evaluate_recorded
 from .tracking import RunTracker, Tracking
 
@@ -238,8 +238,8 @@ class _PlainBoard:
 def _settle(o: Outcome, done, tracking: Tracking) -> None:
     """Record how a started run came back; a worker that died without a word ends its run KILLED
     (a worker's own FAILED, with its message, is kept)."""
-    from .claims import end_unfinished
-    from .dispatch import WorkerDied
+    from .leases import end_unfinished
+    from .executors import WorkerDied
 
     if done.error is None:
         o.metrics, o.status = done.result, "finished"
@@ -255,7 +255,7 @@ def _dispatch(outcomes: list[Outcome], make_item: Callable[[Outcome], WorkItem],
     """Claim each job when a worker is free (so runners sharing a store share the matrix), start
     it, settle what comes back; a job claimed by another live runner is retried until that runner
     finishes it (then skipped) or dies (then resumed here)."""
-    from .claims import claim
+    from .leases import claim
 
     waiting = [o for o in outcomes if o.action == "pending"]
     running: dict[int, Outcome] = {}
@@ -294,13 +294,13 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
     """Run every job not yet FINISHED in MLflow; ``executor`` is ``local`` (one process per run,
     ``parallel`` at once), ``ray`` (cluster at ``address``; None = a local Ray) or ``inline``.
 
-    Each job is claimed (:mod:`akgvp.harness.claims`) right before it starts, so any number of
+    Each job is claimed (:mod:`akgvp.harness.leases`) right before it starts, so any number of
     runners on one store run each digest once."""
     import os
 
     from ..provenance import identify
-    from .claims import ClaimTable, claims_path, reap
-    from .dispatch import make_executor
+    from .leases import ClaimTable, claims_path, reap
+    from .executors import make_executor
 
     jobs = [identify(j) for j in jobs]  # the digest covers the data each run reads
     runs_root = Path(runs_root).resolve()

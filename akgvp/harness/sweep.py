@@ -15,7 +15,7 @@ from pathlib import Path
 from ..rl.config import RunConfig
 from ..spec import ExperimentSpec, RunJob, SearchParam, deep_merge, digest, resolve, slug
 from .artifacts import drop_local_copies
-from .conventions import PARENT_TAG, final_metric, study_parent
+from .parents import PARENT_TAG, final_metric, study_parent
 from .runner import Backend, run_one
 from .tracking import RunTracker, Tracking
 
@@ -56,7 +56,7 @@ def trial_config(base: RunConfig, values: dict) -> RunConfig:
 
 def summarize_study(tracking: Tracking, study, spec: ExperimentSpec) -> None:
     """The study's parent run: best val objective and its parameters (after each invocation)."""
-    from .conventions import study_parent_id
+    from .parents import study_parent_id
 
     parent = study_parent_id(tracking, study, f"{spec.family}-sweep")
     if parent is None:

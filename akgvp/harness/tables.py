@@ -62,7 +62,7 @@ def load_runs(uri: str, spec: ExperimentSpec, jobs: list[RunJob]) -> pd.DataFram
     import mlflow
 
     from ..provenance import identify
-    from .claims import FAMILIES
+    from .leases import FAMILIES
 
     mlflow.set_tracking_uri(uri)
     col = f"tags.{TAG}digest"

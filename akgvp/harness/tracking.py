@@ -244,7 +244,7 @@ class RunTracker:
         c.update_run(self.run_id, status="RUNNING")
         c.log_batch(self.run_id, params=[Param(k, v) for k, v in run_params(job).items()],
                     tags=[RunTag(k, v) for k, v in provenance_tags(job).items()])
-        from .conventions import log_run_inputs
+        from .parents import log_run_inputs
 
         log_run_inputs(c, self.run_id, job.cfg)
 
@@ -258,7 +258,7 @@ class Tracking:
     def __init__(self, uri: str | None = None):
         from mlflow.tracking import MlflowClient
 
-        from .claims import serialized_init
+        from .leases import serialized_init
 
         self.uri = default_tracking_uri(uri)
         self.client = serialized_init(self.uri, lambda: MlflowClient(self.uri))  # migrates a new db
