@@ -22,7 +22,7 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, model_validator
@@ -32,6 +32,8 @@ from .profiles import PROFILES
 from .rl.config import RunConfig
 
 Family = Literal["main", "zeroshot", "pretraining", "components"]
+#: Every family, in table order (I-IV); one MLflow experiment each.
+FAMILIES: tuple[str, ...] = get_args(Family)
 #: A seed: an integer (not a bool) numpy's and torch's generators both take, 0 ... 2**32 - 1.
 Seed = Annotated[StrictInt, Field(ge=0, le=2**32 - 1)]
 

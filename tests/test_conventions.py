@@ -367,9 +367,9 @@ def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(m
     """Two runs on a new database insert the same dataset rows; the loser retries and links them."""
     from mlflow.exceptions import MlflowException
 
-    from akgvp.harness import parents as conventions
+    from akgvp.harness import identity
 
-    monkeypatch.setattr(conventions, "run_datasets", lambda cfg: ["ds"])
+    monkeypatch.setattr(identity, "run_datasets", lambda cfg: ["ds"])
 
     class Client:
         calls = 0
@@ -379,7 +379,7 @@ def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(m
             if Client.calls == 1:
                 raise MlflowException("(sqlite3.IntegrityError) UNIQUE constraint failed: datasets.experiment_id")
 
-    conventions.log_run_inputs(Client(), "r", None)
+    identity.log_run_inputs(Client(), "r", None)
     assert Client.calls == 2
 
     class Broken:
@@ -387,4 +387,4 @@ def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(m
             raise MlflowException("no such table: datasets")
 
     with pytest.raises(MlflowException, match="no such table"):
-        conventions.log_run_inputs(Broken(), "r", None)
+        identity.log_run_inputs(Broken(), "r", None)

@@ -358,7 +358,7 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
 
 
 def test_dvc_hashes_of_the_runs_inputs_become_valid_tag_keys_and_outputs_are_not_tagged(tmp_path: Path, monkeypatch):
-    from akgvp.harness.tracking import dvc_hashes, provenance_tags
+    from akgvp.harness.identity import dvc_hashes, provenance_tags
 
     feats = "data/synthetic/tiny/features/clip-rn50-tiny@random-init"
     (tmp_path / "dvc.lock").write_text(
@@ -394,7 +394,7 @@ def test_a_run_busy_in_another_process_is_left_alone(setup):
 def test_git_commit_is_dirty_for_code_changes_but_not_for_pipeline_outputs(tmp_path):
     import subprocess
 
-    from akgvp.harness.tracking import git_commit
+    from akgvp.harness.identity import git_commit
 
     def git(*a):
         subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
@@ -486,7 +486,7 @@ def test_sweep_prunes_a_trial_that_falls_below_the_median(setup, tmp_path: Path)
 def test_wall_time_record_names_the_cpu_commit_and_duration(tmp_path):
     """What `make demo` writes when it ends (reports/demo/make-demo.json)."""
     from akgvp.cli import main
-    from akgvp.harness.tracking import wall_time_record
+    from akgvp.harness.identity import wall_time_record
     from akgvp.provenance import cpu_model
 
     rec = wall_time_record(1_000.0, "make demo", now=1_090.0)
@@ -500,7 +500,7 @@ def test_wall_time_record_names_the_cpu_commit_and_duration(tmp_path):
 
 
 def test_wall_time_commit_is_dirty_for_code_changes_not_for_the_pipelines_outputs(tmp_path, monkeypatch):
-    from akgvp.harness.tracking import wall_time_record
+    from akgvp.harness.identity import wall_time_record
 
     def git(*a):
         subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *a], cwd=tmp_path, check=True, capture_output=True)

@@ -317,7 +317,7 @@ def test_graph_settings_are_not_a_runconfig_field_that_nobody_reads(tmp_path):
 
 
 def test_git_commit_works_outside_the_repository_folder(tmp_path, monkeypatch):
-    from akgvp.harness.tracking import git_commit
+    from akgvp.harness.identity import git_commit
 
     monkeypatch.chdir(tmp_path)
     head = git_commit()

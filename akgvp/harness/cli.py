@@ -139,7 +139,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_wall_time(args: argparse.Namespace) -> int:
     from ..io import atomic_write_json
-    from .tracking import wall_time_record
+    from .identity import wall_time_record
 
     rec = wall_time_record(args.since, args.command)
     try:

@@ -45,8 +45,8 @@ class Shown:
 
 def shown_runs(spec: ExperimentSpec, jobs: list[RunJob], uri: str) -> list[Shown]:
     """The four navigators' FINISHED runs at the spec's first seed (InputError naming the row when one is missing)."""
+    from .identity import TAG
     from .tables import load_runs
-    from .tracking import TAG
 
     seed = spec.seeds[0]
     wanted = {j.variant: j for j in jobs if j.seed == seed and j.variant in FIGURE3_ROWS}

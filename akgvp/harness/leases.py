@@ -1,14 +1,14 @@
-"""Run claims: at most one live runner owns a run's digest at a time, across processes.
+"""Run leases: at most one live runner owns a run's digest at a time, across processes.
 
-A claim is a row of a small sqlite table (``claims.sqlite`` beside an sqlite MLflow database,
-else in the runs root) taken and released inside ``BEGIN IMMEDIATE`` transactions, so two
-runners deciding about one digest are serialised. The row names its owner (host, PID and the
-process's start time, which guards against PID reuse) and a heartbeat; an owner that is no
-longer alive (same host: the process is gone; another host: no heartbeat for
-:data:`STALE_S` seconds) has lost its claim, and its unfinished MLflow run is marked KILLED by
-whoever takes the claim next. While a runner holds a claim, every other runner waits for it (or
-skips the run once it is FINISHED), so a digest never gets two MLflow runs, and a dead runner
-leaves nothing RUNNING for longer than the next runner's start.
+A lease (a *claim* in the names below and in the table's file name) is a row of a small sqlite
+table (``claims.sqlite`` beside an sqlite MLflow database, else in the runs root) taken and
+released inside ``BEGIN IMMEDIATE`` transactions, so two runners deciding about one digest are
+serialised. The row names its owner (host, PID and the process's start time, which guards against
+PID reuse) and a heartbeat; an owner that is no longer alive (same host: the process is gone;
+another host: no heartbeat for :data:`STALE_S` seconds) has lost its claim, and its unfinished
+MLflow run is marked KILLED by whoever takes the claim next. While a runner holds a claim, every
+other runner waits for it (or skips the run once it is FINISHED), so a digest never gets two MLflow
+runs, and a dead runner leaves nothing RUNNING for longer than the next runner's start.
 
 Decisions made under the claim (:func:`decide`): ``skip`` (a FINISHED run of the digest in the
 job's family), ``reuse`` (a FINISHED run with the same digest in another family: the same
@@ -28,14 +28,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..spec import RunJob
-from .tracking import TAG, Tracking, experiment_name
+from ..spec import FAMILIES, RunJob
+from .identity import TAG
+from .tracking import Tracking, experiment_name
 
 #: Seconds without a heartbeat after which a claim of another host counts as dead.
 STALE_S = 120.0
 #: MLflow statuses of a run that is not over.
 UNFINISHED = ("RUNNING", "SCHEDULED")
-FAMILIES = ("main", "zeroshot", "pretraining", "components")
 
 
 @dataclass(frozen=True)
@@ -86,33 +86,6 @@ def claims_path(tracking_uri: str, runs_root: str | Path) -> Path:
         db = Path(tracking_uri.removeprefix("sqlite:///"))
         return db.with_name(db.name + ".claims.sqlite")
     return Path(runs_root) / "claims.sqlite"
-
-
-@contextlib.contextmanager
-def file_lock(path: str | Path) -> Iterator[None]:
-    """An exclusive ``fcntl`` lock on ``path`` (created) for the ``with`` block; released on exit,
-    also when the process dies."""
-    import fcntl
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
-def serialized_init(uri: str, init):
-    """``init()`` (the first touch of an MLflow store, which runs its schema migrations)
-    under a lock file beside an sqlite database, so two processes never migrate one new
-    database at once (``sqlite3.OperationalError: duplicate column name``)."""
-    if uri.startswith("sqlite:///"):
-        db = Path(uri.removeprefix("sqlite:///"))
-        with file_lock(db.with_name(db.name + ".init.lock")):
-            return init()
-    return init()
 
 
 class ClaimTable:

@@ -1,16 +1,9 @@
-"""What MLflow users expect of a run, beyond metrics: inputs as datasets, parents, metric names.
+"""Parent runs, as MLflow users expect them: the seeds of a row nested under one run.
 
-- **Metric names**: a run's final evaluation is logged as ``test_SR`` / ``test_SPL`` / ... when it
-  was evaluated on a test list (``test`` or ``zeroshot-test``) and as ``val_SR`` / ... when on the
-  validation list (a sweep trial), so ``SR`` never means two things. :func:`final_metric`
-  reads a run's number back (falling back to the bare key of runs logged before this rule).
-- **Inputs**: every run logs its episode lists, feature store and graphs with
-  ``MlflowClient.log_inputs`` (the client form of ``mlflow.log_input``): a ``MetaDataset`` whose
-  digest is the DVC md5 of the folder when ``dvc.lock`` records it, else :func:`dir_digest`.
-- **Parents**: one parent run per family x variant (``Table I | AKGVP (CI)``) with the seeds'
-  runs nested under it (``mlflow.parentRunId``); it holds ``test_SR_mean`` / ``test_SR_std`` ...
-  over its FINISHED children and the family's table files. A sweep's Optuna study is one parent
-  run with its trials nested.
+One parent run per family x variant (``Table I | AKGVP (CI)``) with the seeds' runs nested under
+it (``mlflow.parentRunId``); it holds ``test_SR_mean`` / ``test_SR_std`` ... over its FINISHED
+children and the family's table files. A sweep's Optuna study is one parent run with its trials
+nested.
 """
 
 from __future__ import annotations
@@ -19,101 +12,12 @@ import hashlib
 import json
 from pathlib import Path
 
-from ..rl.config import RunConfig
 from ..spec import RunJob
+from .identity import TAG
+from .metrics import METRICS, final_metric, mean_std, metric_prefix
 
 PARENT_TAG = "mlflow.parentRunId"
-METRICS = ("SR", "SPL", "DTS", "SR_L5", "SPL_L5")
 
-
-def metric_prefix(cfg: RunConfig) -> str:
-    """``"val_"`` for a run evaluated on the validation list, else ``"test_"``."""
-    return "val_" if cfg.eval.episodes == "val" else "test_"
-
-
-def final_metrics(cfg: RunConfig, metrics: dict[str, float]) -> dict[str, float]:
-    """The evaluation's metrics under their logged names (``{"SR": .5} -> {"test_SR": .5}``)."""
-    p = metric_prefix(cfg)
-    return {p + k: v for k, v in metrics.items()}
-
-
-def final_metric(run_metrics: dict[str, float], name: str, prefix: str = "test_") -> float | None:
-    """``prefix + name`` of a run's logged metrics, else the bare ``name`` (older runs), else None."""
-    for key in (prefix + name, name):
-        if key in run_metrics:
-            return float(run_metrics[key])
-    return None
-
-
-# ---------------------------------------------------------------------------------------- inputs
-
-def dir_digest(path: Path) -> str:
-    """A cheap content digest of a data folder: SHA-256 over every file's relative name and size,
-    and the full bytes of its JSON files (the manifests, which hold the arrays' own sha256)."""
-    h = hashlib.sha256()
-    files = sorted(p for p in Path(path).rglob("*") if p.is_file()) if Path(path).is_dir() else [Path(path)]
-    for f in files:
-        if not f.is_file():
-            continue
-        h.update(f"{f.relative_to(path) if f != Path(path) else f.name}\0{f.stat().st_size}\0".encode())
-        if f.suffix == ".json" or f == Path(path):
-            h.update(f.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _digest(path: Path, dvc: dict[str, str]) -> str:
-    for p, md5 in dvc.items():
-        if Path(p).resolve() == path.resolve():
-            return md5
-    return dir_digest(path)
-
-
-def run_datasets(cfg: RunConfig) -> list:
-    """``DatasetInput``s of the run's inputs that exist on disk (context tag = their role)."""
-    from mlflow.data.dataset_source_registry import resolve_dataset_source
-    from mlflow.data.meta_dataset import MetaDataset
-    from mlflow.entities import DatasetInput, InputTag
-
-    from ..envs.episodes import SPLIT_FILES
-    from .tracking import dvc_hashes, input_paths
-
-    paths, dvc = input_paths(cfg), dvc_hashes()
-    roles = {"train_val": paths["episodes"] / SPLIT_FILES["val"], cfg.eval.episodes: paths["eval_episodes"],
-             "features": paths["features"], "graphs": paths["graphs"]}
-    out = []
-    for role, path in roles.items():
-        if not path.exists():
-            continue
-        name = f"{cfg.world}/{cfg.profile}/{path.parent.name}/{path.name}"
-        ds = MetaDataset(resolve_dataset_source(str(path.resolve())), name=name, digest=_digest(path, dvc))
-        out.append(DatasetInput(ds._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", role)]))
-    return out
-
-
-def log_run_inputs(client, run_id: str, cfg: RunConfig, attempts: int = 5) -> None:
-    """Log the run's datasets (a rerun logs the same name/digest again; MLflow keeps one).
-
-    Two runs starting together on a new database both insert the same dataset rows and the
-    second fails on the ``datasets`` UNIQUE constraint (seen with ``--jobs 2``); once the first
-    has committed, the same call finds the rows and only links them, so it is retried."""
-    import time
-
-    from mlflow.exceptions import MlflowException
-
-    datasets = run_datasets(cfg)
-    for attempt in range(attempts):
-        if not datasets:
-            return
-        try:
-            client.log_inputs(run_id, datasets=datasets)
-            return
-        except MlflowException as e:
-            if "UNIQUE constraint failed" not in str(e) or attempt == attempts - 1:
-                raise
-            time.sleep(0.2 * (attempt + 1))
-
-
-# --------------------------------------------------------------------------------------- parents
 
 def parent_key(jobs: list[RunJob]) -> str:
     """Identity of a family x variant group: the sorted digests of its runs."""
@@ -130,8 +34,6 @@ def group_jobs(jobs: list[RunJob]) -> dict[tuple[str, str], list[RunJob]]:
 
 def parent_run(tracking, family: str, name: str, key: str, tags: dict[str, str]) -> str:
     """Run id of the parent whose ``akgvp.parent_key`` is ``key`` (created if none)."""
-    from .tracking import TAG
-
     exp = tracking.experiment_id(family)
     found = tracking.client.search_runs([exp], filter_string=f"tags.`{TAG}parent_key` = '{key}'", max_results=1)
     if found:
@@ -142,8 +44,6 @@ def parent_run(tracking, family: str, name: str, key: str, tags: dict[str, str])
 
 def variant_parents(tracking, jobs: list[RunJob]) -> dict[tuple[str, str], str]:
     """The parent run of every family x variant of ``jobs`` (found or created)."""
-    from .tracking import TAG
-
     out = {}
     for (family, variant), group in group_jobs(jobs).items():
         j = group[0]
@@ -162,8 +62,6 @@ def nest(tracking, run_ids: list[str], parent_id: str) -> None:
 def summarize_parent(tracking, parent_id: str, child_ids: list[str]) -> dict[str, float]:
     """Mean and sample std (ddof=1) of the FINISHED children's test metrics onto the parent;
     the parent ends FINISHED when every child did, else stays RUNNING (some seed still to run)."""
-    from .tables import mean_std
-
     children = [tracking.client.get_run(r) for r in child_ids]
     done = [r for r in children if r.info.status == "FINISHED"]
     agg: dict[str, float] = {"n_seeds": float(len(done))}
@@ -206,15 +104,11 @@ def link_and_summarize(tracking, outcomes) -> dict[tuple[str, str], str]:
 
 def study_parent(tracking, study, job: RunJob) -> str:
     """The parent run of an Optuna study (one per study name and storage), created if none."""
-    from .tracking import TAG
-
     tags = {TAG + "optuna_study": study.study_name, TAG + "profile": job.cfg.profile, TAG + "variant": job.variant.split(" trial ")[0]}
     return parent_run(tracking, job.family, f"Optuna study {study.study_name}", _study_key(study), tags)
 
 
 def study_parent_id(tracking, study, family: str) -> str | None:
-    from .tracking import TAG
-
     found = tracking.client.search_runs([tracking.experiment_id(family)],
                                         filter_string=f"tags.`{TAG}parent_key` = '{_study_key(study)}'", max_results=1)
     return found[0].info.run_id if found else None
@@ -228,8 +122,6 @@ def _study_key(study) -> str:
 def log_tables_to_parents(tracking, jobs: list[RunJob], files: list[Path]) -> int:
     """Log a family's table files (md, csv, tex, png, DVC metrics) to each of its variants'
     parent runs that exist (``tables/``); returns how many parents got them."""
-    from .tracking import TAG
-
     n = 0
     for (family, _), group in group_jobs(jobs).items():
         found = tracking.client.search_runs([tracking.experiment_id(family)],

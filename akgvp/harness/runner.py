@@ -23,7 +23,8 @@ from ..io import atomic_write_json
 from ..rl.config import RunConfig
 from ..spec import RunJob
 from .artifacts import drop_local_copies
-from .parents import final_metrics, link_and_summarize
+from .metrics import final_metrics
+from .parents import link_and_summarize
 from .recordings import evaluate_recorded
 from .tracking import RunTracker, Tracking
 
@@ -238,8 +239,8 @@ class _PlainBoard:
 def _settle(o: Outcome, done, tracking: Tracking) -> None:
     """Record how a started run came back; a worker that died without a word ends its run KILLED
     (a worker's own FAILED, with its message, is kept)."""
-    from .leases import end_unfinished
     from .executors import WorkerDied
+    from .leases import end_unfinished
 
     if done.error is None:
         o.metrics, o.status = done.result, "finished"
@@ -299,8 +300,8 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
     import os
 
     from ..provenance import identify
-    from .leases import ClaimTable, claims_path, reap
     from .executors import make_executor
+    from .leases import ClaimTable, claims_path, reap
 
     jobs = [identify(j) for j in jobs]  # the digest covers the data each run reads
     runs_root = Path(runs_root).resolve()

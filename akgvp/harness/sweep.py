@@ -15,7 +15,8 @@ from pathlib import Path
 from ..rl.config import RunConfig
 from ..spec import ExperimentSpec, RunJob, SearchParam, deep_merge, digest, resolve, slug
 from .artifacts import drop_local_copies
-from .parents import PARENT_TAG, final_metric, study_parent
+from .metrics import final_metric
+from .parents import PARENT_TAG, study_parent
 from .runner import Backend, run_one
 from .tracking import RunTracker, Tracking
 

@@ -20,7 +20,9 @@ import pandas as pd
 
 from ..io import atomic_write_bytes
 from ..spec import ExperimentSpec, RunJob
-from .tracking import RANDOM_INIT_WARNING, TAG, experiment_name
+from .identity import RANDOM_INIT_WARNING, TAG
+from .metrics import mean_std
+from .tracking import experiment_name
 
 METRICS: tuple[str, ...] = ("SR", "SPL", "DTS")
 PERCENT: frozenset[str] = frozenset({"SR", "SPL"})
@@ -32,13 +34,6 @@ def paper_tables() -> dict:
     """The paper's published numbers (akgvp/harness/paper_tables.json, source inside)."""
     return json.loads(resources.files("akgvp.harness").joinpath("paper_tables.json").read_text())
 
-
-def mean_std(values: list[float] | np.ndarray) -> tuple[float, float]:
-    """Mean and sample std (ddof=1) of the per-seed values; std is NaN for fewer than 2 seeds."""
-    v = np.asarray(values, dtype=np.float64)
-    if v.size == 0:
-        return math.nan, math.nan
-    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else math.nan
 
 
 def cell(mean: float, std: float, metric: str, n: int) -> str:
@@ -62,7 +57,7 @@ def load_runs(uri: str, spec: ExperimentSpec, jobs: list[RunJob]) -> pd.DataFram
     import mlflow
 
     from ..provenance import identify
-    from .leases import FAMILIES
+    from ..spec import FAMILIES
 
     mlflow.set_tracking_uri(uri)
     col = f"tags.{TAG}digest"

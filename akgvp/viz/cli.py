@@ -112,7 +112,7 @@ def cmd_viz(args: argparse.Namespace) -> int:
 
 def _provenance(runs: list[Run]) -> str:
     """Header line: world/profile, encoder tags (random-init stamped loudly), budgets, seeds, commit."""
-    from ..harness.tracking import git_commit
+    from ..harness.identity import git_commit
     from ..rl.context import encoder_tag
 
     cfg = runs[0].cfg

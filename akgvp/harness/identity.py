@@ -1,0 +1,253 @@
+"""What a run is and what it reads, as MLflow records it: tags, params and dataset inputs.
+
+- **Tags** (:func:`provenance_tags`, akgvp's own under :data:`TAG`): world, weights, profile,
+  digest, the data identity (:mod:`akgvp.provenance`), the commit (:func:`git_commit`), the DVC
+  md5s of the run's inputs, and MLflow's own ``mlflow.source.*`` tags (:func:`source_tags`).
+- **Params** (:func:`run_params`): the flattened resolved RunConfig plus the row it belongs to.
+- **Inputs** (:func:`log_run_inputs`): every run logs its episode lists, feature store and graphs
+  with ``MlflowClient.log_inputs`` (the client form of ``mlflow.log_input``): a ``MetaDataset``
+  whose digest is the DVC md5 of the folder when ``dvc.lock`` records it, else :func:`dir_digest`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import yaml
+
+from ..rl.config import RunConfig
+from ..spec import RunJob, flatten
+
+TAG = "akgvp."
+RANDOM_INIT_WARNING = "RANDOM-INIT ENCODER WEIGHTS: not the paper's pretrained encoder; numbers are not comparable to the paper"
+
+#: Tracked paths that the pipeline itself rewrites while it runs; changes there are not "dirty".
+PIPELINE_OUTPUTS = ("dvc.lock", "reports")
+
+
+def project_root() -> str:
+    """The git work tree holding this package's code (raises ``CalledProcessError`` outside one)."""
+    here = Path(__file__).resolve().parent
+    return subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
+
+
+def git_commit(cwd: str | Path | None = None) -> str:
+    """``HEAD`` of the project (``+dirty`` when tracked files other than the pipeline's own
+    outputs, :data:`PIPELINE_OUTPUTS`, have changes), or ``"unknown"``. ``cwd`` None: the
+    repository holding this package's code, wherever the command was started from."""
+    status = ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(exclude){p}" for p in PIPELINE_OUTPUTS)]
+    try:
+        cwd = project_root() if cwd is None else cwd
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(status, cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+
+def wall_time_record(since: float, command: str, now: float | None = None) -> dict:
+    """What ``make demo`` writes when it ends (``akgvp wall-time``): how long ``command`` took
+    since the epoch second ``since``, on which CPU, at which commit of the checkout it ran in
+    (:func:`git_commit`: ``+dirty`` for changes other than :data:`PIPELINE_OUTPUTS`), with the
+    load average at the end (other jobs on the machine slow it)."""
+    import time
+    from datetime import UTC, datetime
+
+    from ..provenance import cpu_model
+
+    now = time.time() if now is None else now
+    iso = lambda t: datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds")  # noqa: E731
+    return {"command": command, "started": iso(since), "finished": iso(now), "wall_s": round(now - since, 1),
+            "wall_min": round((now - since) / 60, 1), "cpu": cpu_model(), "cores": os.cpu_count(),
+            "load_avg_at_end": [round(x, 2) for x in os.getloadavg()], "commit": git_commit(Path.cwd())}
+
+def dvc_hashes(lock: str | Path = "dvc.lock") -> dict[str, str]:
+    """``{out path: md5}`` of every stage output recorded in ``dvc.lock`` (empty without one)."""
+    lock = Path(lock)
+    if not lock.is_file():
+        return {}
+    data = yaml.safe_load(lock.read_text()) or {}
+    out: dict[str, str] = {}
+    for stage in (data.get("stages") or {}).values():
+        for o in stage.get("outs") or []:
+            if "md5" in o:
+                out[str(o["path"])] = str(o["md5"])
+    return out
+
+
+def tag_key(text: str) -> str:
+    """``text`` with the characters MLflow refuses in keys replaced by ``_`` (``@`` in tags)."""
+    return re.sub(r"[^A-Za-z0-9_\-. :/]", "_", text)
+
+
+def weights_stamp(cfg: RunConfig) -> str:
+    """The encoder tag that names the run's feature store and graphs, stamp included
+    (``clip-rn50@random-init``, ``clip-rn50@openai``, ``..@file-<sha>``; the store's rule), and for
+    ``inworld`` the file's own stamp: ``clip-rn50-tiny@inworld (inworld:demo-64px:s300:45cd7d2fc453)``."""
+    from ..errors import InputError
+    from ..rl.context import encoder_tag, inworld_stamp
+
+    try:
+        tag, stamp = encoder_tag(cfg), inworld_stamp(cfg)
+        return tag if stamp is None else f"{tag} ({stamp})"
+    except (InputError, KeyError):
+        return f"{cfg.encoder.name}@{cfg.encoder.weights}"
+
+
+def provenance_tags(job: RunJob) -> dict[str, str]:
+    """Tags that say where a run came from (world, weights, profile, digest, commit, data)."""
+    cfg = job.cfg
+    tags = {
+        "world": cfg.world, "profile": cfg.profile, "family": job.family, "table": job.table,
+        "variant": job.variant, "seed": str(job.seed), "digest": job.digest,
+        "encoder": cfg.encoder.name, "weights": cfg.encoder.weights, "weights_stamp": weights_stamp(cfg),
+        "encoder_scale": cfg.encoder.resolved_scale(cfg.profile), "detector": cfg.detector,
+        "navigator": cfg.navigator.name, "git_commit": git_commit(),
+        "budget_steps": str(cfg.train.total_steps),
+    }
+    tags.update(_identity_tags(job))
+    tags = {TAG + k: v for k, v in tags.items()}
+    inputs = input_paths(cfg)
+    tags.update({f"{TAG}dvc.{tag_key(p)}": h for p, h in dvc_hashes().items() if _same_path(p, inputs)})
+    tags.update(source_tags(job))
+    if cfg.encoder.weights == "random-init":
+        tags[TAG + "warning"] = RANDOM_INIT_WARNING
+    if cfg.detector == "learned":
+        from ..errors import InputError
+        from ..rl.context import learned_detector
+
+        try:
+            tags[TAG + "detector_stamp"] = learned_detector(cfg).stamp
+        except InputError as e:
+            tags[TAG + "detector_stamp"] = f"unreadable: {e}"[:250]
+    return tags
+
+
+def _identity_tags(job: RunJob) -> dict[str, str]:
+    """The config digest, the data the run reads (graph M / epsilon from its manifest, features'
+    compute mode, digests) and the compute environment (:mod:`akgvp.provenance`)."""
+    from ..provenance import data_identity, environment_tags
+    from ..spec import digest
+
+    data = data_identity(job.cfg)
+    return {"config_digest": digest(job.cfg), **{f"data.{k}": v for k, v in data.items()},
+            "graph.zones": data["graph.zones"], "graph.epsilon": data["graph.epsilon"], **environment_tags(job.cfg)}
+
+
+def input_paths(cfg: RunConfig) -> dict[str, Path]:
+    """The data a run reads, by role: the episode lists, the feature store and the graphs."""
+    from ..envs.episodes import SPLIT_FILES
+    from ..rl.context import encoder_tag, graph_tag, run_paths
+
+    paths = run_paths(cfg)
+    return {"episodes": paths.episodes, "features": paths.features(encoder_tag(cfg)), "graphs": paths.graphs(graph_tag(cfg)),
+            "eval_episodes": paths.episodes / SPLIT_FILES[cfg.eval.episodes]}
+
+
+def _same_path(p: str, inputs: dict[str, Path]) -> bool:
+    return any(Path(p).resolve() == q.resolve() for q in inputs.values())
+
+
+def source_tags(job: RunJob, cwd: str | Path | None = None) -> dict[str, str]:
+    """MLflow's standard tags (``mlflow.source.*``, ``mlflow.user``) and the DVC experiment
+    (``$DVC_EXP_NAME``, ``$DVC_EXP_BASELINE_REV``, set by ``dvc exp run``) the run ran under."""
+    import getpass
+
+    def git(*a: str) -> str:
+        try:
+            return subprocess.run(["git", *a], cwd=project_root() if cwd is None else cwd, capture_output=True, text=True, check=True).stdout.strip()
+        except (OSError, subprocess.CalledProcessError):
+            return ""
+
+    tags = {"mlflow.source.type": "LOCAL", "mlflow.source.name": f"akgvp run ({job.family}, Table {job.table})",
+            "mlflow.user": os.environ.get("USER") or getpass.getuser()}
+    head = git("rev-parse", "HEAD")
+    if head:
+        tags["mlflow.source.git.commit"] = head
+        tags["mlflow.source.git.branch"] = git("rev-parse", "--abbrev-ref", "HEAD")
+        url = git("config", "--get", "remote.origin.url")
+        if url:
+            tags["mlflow.source.git.repoURL"] = url
+    for env, key in (("DVC_EXP_NAME", "dvc.exp_name"), ("DVC_EXP_BASELINE_REV", "dvc.exp_baseline_rev")):
+        if os.environ.get(env):
+            tags[TAG + key] = os.environ[env]
+    return {k: v for k, v in tags.items() if v}
+
+
+def run_params(job: RunJob) -> dict[str, str]:
+    """MLflow params = the flattened resolved RunConfig plus the row it belongs to."""
+    flat = flatten(job.cfg.model_dump(mode="json"))
+    flat.update({"family": job.family, "variant": job.variant})
+    return {k: str(v)[:6000] for k, v in flat.items()}
+
+
+# ---------------------------------------------------------------------------------------- inputs
+
+def dir_digest(path: Path) -> str:
+    """A cheap content digest of a data folder: SHA-256 over every file's relative name and size,
+    and the full bytes of its JSON files (the manifests, which hold the arrays' own sha256)."""
+    h = hashlib.sha256()
+    files = sorted(p for p in Path(path).rglob("*") if p.is_file()) if Path(path).is_dir() else [Path(path)]
+    for f in files:
+        if not f.is_file():
+            continue
+        h.update(f"{f.relative_to(path) if f != Path(path) else f.name}\0{f.stat().st_size}\0".encode())
+        if f.suffix == ".json" or f == Path(path):
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _digest(path: Path, dvc: dict[str, str]) -> str:
+    for p, md5 in dvc.items():
+        if Path(p).resolve() == path.resolve():
+            return md5
+    return dir_digest(path)
+
+
+def run_datasets(cfg: RunConfig) -> list:
+    """``DatasetInput``s of the run's inputs that exist on disk (context tag = their role)."""
+    from mlflow.data.dataset_source_registry import resolve_dataset_source
+    from mlflow.data.meta_dataset import MetaDataset
+    from mlflow.entities import DatasetInput, InputTag
+
+    from ..envs.episodes import SPLIT_FILES
+
+    paths, dvc = input_paths(cfg), dvc_hashes()
+    roles = {"train_val": paths["episodes"] / SPLIT_FILES["val"], cfg.eval.episodes: paths["eval_episodes"],
+             "features": paths["features"], "graphs": paths["graphs"]}
+    out = []
+    for role, path in roles.items():
+        if not path.exists():
+            continue
+        name = f"{cfg.world}/{cfg.profile}/{path.parent.name}/{path.name}"
+        ds = MetaDataset(resolve_dataset_source(str(path.resolve())), name=name, digest=_digest(path, dvc))
+        out.append(DatasetInput(ds._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", role)]))
+    return out
+
+
+def log_run_inputs(client, run_id: str, cfg: RunConfig, attempts: int = 5) -> None:
+    """Log the run's datasets (a rerun logs the same name/digest again; MLflow keeps one).
+
+    Two runs starting together on a new database both insert the same dataset rows and the
+    second fails on the ``datasets`` UNIQUE constraint (seen with ``--jobs 2``); once the first
+    has committed, the same call finds the rows and only links them, so it is retried."""
+    import time
+
+    from mlflow.exceptions import MlflowException
+
+    datasets = run_datasets(cfg)
+    for attempt in range(attempts):
+        if not datasets:
+            return
+        try:
+            client.log_inputs(run_id, datasets=datasets)
+            return
+        except MlflowException as e:
+            if "UNIQUE constraint failed" not in str(e) or attempt == attempts - 1:
+                raise
+            time.sleep(0.2 * (attempt + 1))
