@@ -54,7 +54,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .runner import die_with_parent, run_jobs, write_summary
+    from .executors import die_with_parent
+    from .runner import run_jobs, write_summary
 
     if args.die_with_parent:
         die_with_parent()

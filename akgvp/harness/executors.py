@@ -44,9 +44,18 @@ class Done:
     error: BaseException | None = None
 
 
-def _child(fn: Callable, item, conn) -> None:
-    from .runner import die_with_parent
+def die_with_parent() -> None:
+    """SIGKILL this process when its parent dies (Linux ``PR_SET_PDEATHSIG``). Every local worker
+    calls it first, so kill -9 of the runner cannot leave a worker writing into a run that the next
+    invocation resumes; ``akgvp run --die-with-parent`` applies it to the runner too (dvc.yaml)."""
+    import ctypes
+    import sys
 
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def _child(fn: Callable, item, conn) -> None:
     die_with_parent()
     try:
         msg = ("ok", fn(item))

@@ -131,18 +131,6 @@ def execute(item: WorkItem) -> dict[str, float]:
     return metrics
 
 
-def die_with_parent() -> None:
-    """SIGKILL this process when its parent dies (Linux ``PR_SET_PDEATHSIG``). The pool's
-    initializer, so kill -9 of the runner cannot leave a worker writing into a run that the next
-    invocation resumes; ``akgvp run --die-with-parent`` applies it to the runner too (dvc.yaml)."""
-    import ctypes
-    import signal
-    import sys
-
-    if sys.platform.startswith("linux"):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-
-
 @dataclass
 class Outcome:
     """How one job of the matrix ended in this invocation."""
