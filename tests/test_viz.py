@@ -1,4 +1,4 @@
-"""Rerun recordings, the comparison mode, failure detection and Figure 3 (issue 8)."""
+"""Rerun recordings, the comparison mode, failure detection and Figure 3."""
 
 from __future__ import annotations
 
@@ -223,6 +223,27 @@ def test_record_traces_of_an_evaluation_opens_the_run_world(tmp_path, scene):
     text = rrd_print(stats.path)
     assert "/ep0004/random/camera/rgb " in text and "/ep0009/random/map/failures " in text
     assert "/ep0004/random/map/zones " not in text  # no graph built for this world: no zones
+
+
+def test_a_runs_recording_draws_on_the_world_its_evaluation_stepped(tmp_path, scene):
+    """After evaluation the recording reuses the evaluation's world: no scene of the run is on disk
+    here, so opening the world again would fail."""
+    from akgvp.harness.recordings import evaluate_recorded
+    from akgvp.rl.config import RunConfig
+    from akgvp.rl.evaluate import EvalResult
+    from akgvp.scenes.world import World
+
+    cfg = RunConfig(profile="tiny", data_root=str(tmp_path / "data"), navigator={"name": "random"},
+                    encoder={"weights": "random-init"})
+    trace = make_trace(scene, SUCCESS, "random", zones=False)
+    trace.extra["episode"] = 4
+
+    def evaluate(checkpoint, cfg, out_dir, record):
+        return EvalResult({"SR": 1.0}, None, [trace], world=World([scene]))
+
+    evaluate_recorded(evaluate, tmp_path / "best.pt", cfg, tmp_path / "eval")
+    (rrd,) = (tmp_path / "eval" / "rerun").glob("*.rrd")
+    assert "/ep0004/random/camera/rgb " in rrd_print(rrd)
 
 
 def test_traces_from_the_real_evaluation_loop_record_side_by_side(tmp_path):

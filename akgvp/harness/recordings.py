@@ -53,12 +53,14 @@ def recording_path(cfg: RunConfig, eval_dir: Path, episodes: tuple[int, ...]) ->
 
 def evaluate_recorded(evaluate, checkpoint: Path, cfg: RunConfig, eval_dir: Path):
     """``evaluate(checkpoint, cfg, eval_dir, record=<Figure 3's episodes>)``, then write the traces
-    it kept to :func:`recording_path` (nothing when the backend kept none)."""
+    it kept to :func:`recording_path` (nothing when the backend kept none), drawn on the world and
+    feature store the evaluation stepped (reopened only when a backend hands back neither)."""
     from ..viz.runs import record_traces
 
     episodes = record_episodes(cfg)
     ev = evaluate(checkpoint, cfg, eval_dir, record=list(episodes))
     traces = getattr(ev, "traces", None) or []
     if traces:
-        record_traces(cfg, traces, recording_path(cfg, eval_dir, episodes))
+        record_traces(cfg, traces, recording_path(cfg, eval_dir, episodes),
+                      world=getattr(ev, "world", None), store=getattr(ev, "store", None))
     return ev

@@ -92,7 +92,7 @@ def _evaluate(args) -> int:
     if record:  # the command layer may reach the viz package; akgvp.rl itself never does
         from ..viz.runs import record_traces
 
-        stats = record_traces(cfg, result.traces, out / "episodes.rrd")
+        stats = record_traces(cfg, result.traces, out / "episodes.rrd", world=result.world, store=result.store)
         print(f"Rerun recording: {out / 'episodes.rrd'} ({stats.bytes} bytes, {stats.steps} steps)")
     return 0
 

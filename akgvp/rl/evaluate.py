@@ -25,6 +25,7 @@ import io
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -41,6 +42,10 @@ from .config import EvalConfig, RunConfig
 from .device import autocast, model_device, resolve_device, to_device
 from .layout import eval_threads
 from .tde import summarize_tde, write_tde
+
+if TYPE_CHECKING:
+    from ..encoders.store import FeatureStore
+    from ..scenes.world import World
 
 CSV_COLUMNS = ("episode", "scene", "target", "start", "actions", "success", "L", "L*", "shortest_moves", "final_distance")
 
@@ -59,6 +64,10 @@ class EvalResult:
     tde_scale: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     #: How many torch threads the evaluation used, and why (:func:`akgvp.rl.layout.eval_threads`).
     threads: str = ""
+    #: The world (the list's scenes) and the feature store the evaluation stepped, so a recording
+    #: of its traces draws on them instead of opening them again (:func:`akgvp.viz.runs.record_traces`).
+    world: World | None = None
+    store: FeatureStore | None = None
 
 
 class _Slot:
@@ -268,7 +277,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
                                                  "episodes": cfg.eval.episodes, "seed": cfg.seed,
                                                  "readings": list(readings),
                                                  "steps": int(ckpt["counters"].get("steps", 0))})
-    return EvalResult(metrics, path, traces, rows, artifacts, scale, threads=why)
+    return EvalResult(metrics, path, traces, rows, artifacts, scale, threads=why, world=world, store=builder.store)
 
 
 def active_readings(readings: tuple[str, ...], model: torch.nn.Module) -> tuple[str, ...]:

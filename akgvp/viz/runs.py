@@ -115,9 +115,13 @@ def _graph_kind(cfg: RunConfig) -> str:
     return "discrete" if cfg.navigator.name == "hoz" else "continuous"
 
 
-def _object_features(cfg: RunConfig, world: World, kind: str) -> np.ndarray | None:
+def _object_features(cfg: RunConfig, world: World, kind: str, store=None) -> np.ndarray | None:
+    """The object features (22, D) zones are placed with; ``store``: the run's feature store when
+    the caller has it open (an evaluation's), else it is opened here."""
     if kind == "discrete":
         return np.eye(len(CATEGORIES), dtype=np.float32)
+    if store is not None:
+        return np.asarray(store.object_features, dtype=np.float32)
     from ..encoders.store import FeatureStore
     from ..rl.context import encoder_tag, run_paths
 
@@ -125,29 +129,42 @@ def _object_features(cfg: RunConfig, world: World, kind: str) -> np.ndarray | No
     return np.asarray(FeatureStore.open(folder, world, verify=False).object_features, dtype=np.float32) if folder.is_dir() else None
 
 
-def scene_zones(cfg: RunConfig, world: World, scene: Scene, smap) -> ZoneLayout | None:
-    """Zones of ``scene`` from the run's knowledge graph, or None when the run has no graph built."""
+def _graphs(cfg: RunConfig) -> dict | None:
+    """The run's knowledge graphs of its navigator's kind, by room type (None: none built)."""
     from ..graph.artifact import load_graphs
     from ..rl.context import graph_tag, run_paths
 
-    kind = _graph_kind(cfg)
     gdir = run_paths(cfg).graphs(graph_tag(cfg))
-    if not (gdir / kind / "manifest.json").is_file():
-        return None
-    graph = load_graphs(gdir, kind).get(scene.room_type)
-    feats = _object_features(cfg, world, kind)
+    kind = _graph_kind(cfg)
+    return load_graphs(gdir, kind) if (gdir / kind / "manifest.json").is_file() else None
+
+
+def _zones(scene: Scene, smap, graphs: dict | None, feats: np.ndarray | None) -> ZoneLayout | None:
+    graph = None if graphs is None else graphs.get(scene.room_type)
     if graph is None or feats is None or feats.shape[1] != graph.dim:
         return None
     return zone_layout(scene, smap, position_zones(scene, graph.nodes, feats), graph.edges)
 
 
-def episode_contexts(cfg: RunConfig, scenes: list[str]) -> dict[str, EpisodeContext]:
-    """Scene name -> context (scene, map, zones of ``cfg``'s graph) for the run's world."""
-    world = _open_world(cfg, scenes)
+def scene_zones(cfg: RunConfig, world: World, scene: Scene, smap) -> ZoneLayout | None:
+    """Zones of ``scene`` from the run's knowledge graph, or None when the run has no graph built."""
+    graphs = _graphs(cfg)
+    return _zones(scene, smap, graphs, None if graphs is None else _object_features(cfg, world, _graph_kind(cfg)))
+
+
+def episode_contexts(cfg: RunConfig, scenes: list[str], world: World | None = None, store=None) -> dict[str, EpisodeContext]:
+    """Scene name -> context (scene, map, zones of ``cfg``'s graph) for the run's world. ``world``
+    and ``store``: the world (holding ``scenes``) and feature store an evaluation has just
+    stepped, drawn on as they are; else the scenes and the store are opened here. The graphs are
+    read once for all scenes."""
+    world = _open_world(cfg, scenes) if world is None else world
+    graphs = _graphs(cfg)
+    feats = None if graphs is None else _object_features(cfg, world, _graph_kind(cfg), store)
     out = {}
-    for scene in world.scenes:
+    for name in dict.fromkeys(scenes):
+        scene = world.scenes[world.names.index(name)]
         ctx = EpisodeContext.of(scene)
-        out[scene.name] = EpisodeContext(scene, ctx.smap, scene_zones(cfg, world, scene, ctx.smap))
+        out[name] = EpisodeContext(scene, ctx.smap, _zones(scene, ctx.smap, graphs, feats))
     return out
 
 
@@ -174,12 +191,14 @@ def run_zones(runs: list[Run], contexts: dict[str, EpisodeContext]) -> dict[str,
 
 
 def record_traces(cfg: RunConfig, traces: list[EpisodeTrace], path: str | Path, label: str | None = None,
-                  jpeg_quality: int = 75):
+                  jpeg_quality: int = 75, world: World | None = None, store=None):
     """Write an evaluation's recorded traces (``EvalResult.traces``) to one ``.rrd``; returns
-    :class:`~akgvp.viz.record.RecordingStats`. What ``akgvp evaluate --record`` can call."""
+    :class:`~akgvp.viz.record.RecordingStats`. What ``akgvp evaluate --record`` can call.
+    ``world`` / ``store``: the evaluation's own (``EvalResult.world``, ``.store``), so the scenes
+    and features it stepped are not opened a second time."""
     from .record import RecordItem, write_recording
 
-    contexts = episode_contexts(cfg, [tr.scene for tr in traces])
+    contexts = episode_contexts(cfg, [tr.scene for tr in traces], world, store)
     items = [RecordItem(int(tr.extra.get("episode", i)), label or tr.navigator or cfg.navigator.name, tr, contexts[tr.scene])
              for i, tr in enumerate(traces)]
     return write_recording(path, items, jpeg_quality=jpeg_quality)
