@@ -77,8 +77,8 @@ PROFILES: dict[str, Profile] = {
         name="demo", train=tuple(range(1, 9)), val=(21, 23), test=(22, 24), grid_size=0.25,
         image_size=224, room_scale=1.0, encoder_scale="tiny", test_episodes_per_type=250,
         val_episodes_per_type=50,
-        # The public data's 0.25 m grid and the papers' 100 / 200 evaluation steps (issue 19,
-        # item 4). On the 0.5 m grid "Random walk + Done gate" with the oracle detector reached
+        # The public data's 0.25 m grid and the papers' 100 / 200 evaluation steps, so that the
+        # demo separates navigators. On the 0.5 m grid "Random walk + Done gate" with the oracle detector reached
         # 69 % SR at 100 / 200 and 53 % at 50 / 100, more than half of the best row's, so the
         # demo could not tell navigators apart (docs/harness.md). Frames are stored at the tiny
         # encoders' 64 px input (the demo's encoder_scale): four times the states at 1/12 the

@@ -138,7 +138,7 @@ def environment_tags(cfg: RunConfig) -> dict[str, str]:
     return env
 
 
-#: What ``--deterministic`` pins in every run (issue 20): fp32 navigator compute, one intra-op thread.
+#: What ``--deterministic`` pins in every run, so a rerun gives the same numbers: fp32 navigator compute, one intra-op thread.
 DETERMINISTIC = {"train": {"bf16": False, "threads": 1}, "eval": {"bf16": False}}
 
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# GPU check (issue 16): training and evaluation env-steps/s at the paper's shapes, and the full
+# GPU check: training and evaluation env-steps/s at the paper's shapes, and the full
 # RN50 feature rate, each on the GPU beside the CPU of the same machine. Needs a CUDA device
 # (exits 3 without one; CI never runs it). About 4 minutes on one H100 machine; under 8.
 #   bash benchmarks/device_check.sh [cuda[:N]]

@@ -1,5 +1,5 @@
 """Training and evaluation speed of AKGVP-Base at the demo's and the paper's shapes, next to a
-matmul roof probe and the acceptance targets (issue 16), all from one run.
+matmul roof probe and the speed targets the project set itself, all from one run.
 
     .venv/bin/python benchmarks/train_speed.py                      # both shapes, all layouts
     .venv/bin/python benchmarks/train_speed.py --shapes paper --layouts 1x1 --device cuda
@@ -255,8 +255,8 @@ def measure_shape(shape: str, args, device: torch.device) -> dict:
 
 
 def summary(results: dict) -> None:
-    """The acceptance targets beside the measured figures."""
-    print("\nacceptance (issue 16)             measured      target")
+    """The speed targets beside the measured figures."""
+    print("\nspeed targets                     measured      target")
     for shape in ("demo", "paper"):
         if shape not in results:
             continue

@@ -1,4 +1,4 @@
-"""What verifying a feature store on load costs (issue 20): sha256 + finiteness in one pass.
+"""What verifying a feature store on load costs (it runs on every load, so it must stay cheap): sha256 + finiteness in one pass.
 
     python benchmarks/verify_cost.py [STORE_DIR --profile P --world W --data-root R]
 

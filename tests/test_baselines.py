@@ -1,4 +1,4 @@
-"""The comparison navigators (issue 6): shapes, the L-sTDE prior and TDE, Random, learning."""
+"""The comparison navigators: shapes, the L-sTDE prior and TDE, Random, learning."""
 
 from __future__ import annotations
 

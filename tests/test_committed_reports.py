@@ -1,5 +1,5 @@
 """The committed demo reports agree with each other: claims.json recomputed from a committed CSV
-(issue 19: "a test recomputes one claim from a CSV"), with its own parsing, not paper_claims'."""
+with its own parsing, not paper_claims', so a wrong rule there cannot agree with itself."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""MLflow / DVC conventions a user of those tools expects (issue 17), with the fake backend."""
+"""MLflow / DVC conventions a user of those tools expects, with the fake backend."""
 
 from __future__ import annotations
 

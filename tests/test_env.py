@@ -174,7 +174,7 @@ def test_episode_files_round_trip_and_reject_bad_input(tmp_path, world):
         load_episodes(f, {scene.name: scene})
 
 
-# ------------------------------------------------------- zero-shot: a held-out category present (issue 18)
+# -------------------------------------------------------------- zero-shot: a held-out category present
 
 LAPTOP = CATEGORY_INDEX["Laptop"]
 

@@ -1,4 +1,4 @@
-"""The evaluation's shortcuts (issue 16) compute the same numbers as the plain formulas they replace."""
+"""The evaluation's shortcuts (for speed) compute the same numbers as the plain formulas they replace."""
 
 from __future__ import annotations
 

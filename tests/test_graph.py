@@ -1,4 +1,4 @@
-"""Knowledge graph and high-level controller (issue 4): hand-computed answers for eq. 1-4,
+"""Knowledge graph and high-level controller: hand-computed answers for eq. 1-4,
 alignment, planning, gradients, batch independence."""
 
 from __future__ import annotations
@@ -306,7 +306,7 @@ def test_gcn_node_output_equals_full_output_row():
     torch.testing.assert_close(gcn.node_output(x, adj, node), gcn(x, adj)[torch.arange(3), node])
 
 
-# ----------------------------------------------------------------- oracles known by hand (issue 18)
+# ------------------------------------------------------------------------ oracles known by hand
 
 
 def test_eq2_nodes_are_the_mean_of_their_seeing_points_by_hand():

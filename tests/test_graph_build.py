@@ -1,4 +1,4 @@
-"""``akgvp graph build`` end to end on small on-disk worlds (issue 4 acceptance, tiny scale)."""
+"""``akgvp graph build`` end to end on small on-disk worlds (tiny scale)."""
 
 from __future__ import annotations
 

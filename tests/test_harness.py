@@ -414,7 +414,7 @@ def test_git_commit_is_dirty_for_code_changes_but_not_for_pipeline_outputs(tmp_p
     assert git_commit(tmp_path) == clean + "+dirty"
 
 
-# ----------------------------------------------------------------- oracles (issue 18 item 10)
+# ------------------------------------------------------------------------------- oracles
 
 
 def two_checkpoint_train(cfg, run_dir, log=None, resume=True):

@@ -1,4 +1,4 @@
-"""Issue 20: errors that reach the user, runs that cannot be claimed twice, inputs checked where
+"""Errors that reach the user, runs that cannot be claimed twice, inputs checked where
 they are read. The runner tests use the train/evaluate double of test_harness."""
 
 from __future__ import annotations
@@ -147,7 +147,7 @@ def test_a_dead_runners_claims_are_reaped_and_queued_runs_are_not_running(rig):
     assert claim(ClaimTable(path, Owner("elsewhere", 1, 1.0)), t, jobs[0])[0] == "busy"
 
 
-# ------------------------------------------------------------------ issue 16 item 4: reuse
+# ------------------------------------------------------------ reuse across families
 
 
 def test_a_variant_equal_to_a_finished_run_of_another_family_reuses_it(rig, tmp_path: Path):

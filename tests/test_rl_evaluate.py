@@ -92,7 +92,7 @@ def test_metrics_of_rows(setup):
     assert m["SPL"] == pytest.approx(np.mean(spl))
 
 
-# ------------------------------------------------- a scripted navigator on a toy world (issue 18 item 7)
+# ------------------------------------------------------------ a scripted navigator on a toy world
 
 MOVE, LEFT, RIGHT, DONE = 0, 1, 2, 5
 

@@ -1,4 +1,4 @@
-"""Evaluation step limits come from the profile, scaled to its grid (issue 19, item 4)."""
+"""Evaluation step limits come from the profile, scaled to its grid."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def test_every_run_evaluates_with_its_profiles_limits(spec_file):
 
 
 def test_limits_cover_the_same_distance_as_the_papers():
-    """100 / 200 steps on the public data's 0.25 m grid, which the demo uses too (issue 19, item 4)."""
+    """100 / 200 steps on the public data's 0.25 m grid, which the demo uses too."""
     paper = PROFILES["paper-size"]
     assert paper.eval_steps == (100, 200) and paper.grid_size == 0.25
     for p in (PROFILES["demo"], PROFILES["paper-size"]):

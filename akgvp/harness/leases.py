@@ -12,7 +12,7 @@ runs, and a dead runner leaves nothing RUNNING for longer than the next runner's
 
 Decisions made under the claim (:func:`decide`): ``skip`` (a FINISHED run of the digest in the
 job's family), ``reuse`` (a FINISHED run with the same digest in another family: the same
-RunConfig x seed on the same data, issue 16), ``resume`` (an unfinished run: same MLflow run id)
+RunConfig x seed on the same data, so nothing trains twice), ``resume`` (an unfinished run: same MLflow run id)
 or ``new``. Duplicated unfinished runs of one digest (left by older versions) are marked KILLED
 and tagged ``akgvp.superseded_by``.
 """

@@ -1,4 +1,4 @@
-# Demo-world learning check (issue 14): AKGVP-Base on in-world pre-trained CLIP features with the
+# Demo-world learning check: AKGVP-Base on in-world pre-trained CLIP features with the
 # learned detector (detector: learned), 30k env steps (the demo budget of the main table). Needs: akgvp corpus build / pretrain clip /
 # pretrain detector --profile demo --scale tiny; akgvp features build --profile demo --scale tiny
 # --weights inworld; akgvp graph build --profile demo --scale tiny --weights inworld --detector learned

@@ -1,4 +1,4 @@
-# Demo-world learning check (issue 5): AKGVP-Base, 200k env steps, tiny-scale random-init CLIP features.
+# Demo-world learning check: AKGVP-Base, 200k env steps, tiny-scale random-init CLIP features.
 # Needs: akgvp scenes build / episodes build --profile demo; akgvp features build --profile demo
 #        --weights random-init --scale tiny; akgvp graph build --profile demo --weights random-init --scale tiny
 world: synthetic

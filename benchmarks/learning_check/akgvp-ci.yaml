@@ -1,4 +1,4 @@
-# Demo-world learning check (issue 15): AKGVP-CI, 30k env steps (the demo tables' budget), tiny-scale random-init CLIP features.
+# Demo-world learning check: AKGVP-CI, 30k env steps (the demo tables' budget), tiny-scale random-init CLIP features.
 # Needs: akgvp scenes build / episodes build --profile demo; akgvp features build --profile demo
 #        --weights random-init --scale tiny; akgvp graph build --profile demo --weights random-init --scale tiny
 world: synthetic

@@ -1,4 +1,4 @@
-# Demo-world learning check (issue 6): the Zhu-style Baseline, which has no Done gate, 100k env
+# Demo-world learning check: the Zhu-style Baseline, which has no Done gate, 100k env
 # steps on tiny-scale random-init CLIP features (the demo budget of its rows in Tables I/II).
 # Needs the same data as akgvp-base.yaml.
 world: synthetic

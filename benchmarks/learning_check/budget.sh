@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# How a family's budget is chosen on validation (issue 19): Table I's rows trained for STEPS env
+# How a family's budget is chosen on validation, never on test: Table I's rows trained for STEPS env
 # steps (default 100k) with a validation every 10k, seed 0, on the data `dvc repro` built; prints
 # each row's val SR at every validation. Nothing here reads the test episodes' results.
 #   bash benchmarks/learning_check/budget.sh [STEPS] [RUNS_DIR] [VARIANT ...]

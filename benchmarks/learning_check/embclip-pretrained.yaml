@@ -1,4 +1,4 @@
-# Demo-world learning check (issue 14): EmbCLIP on in-world pre-trained CLIP features (it reads
+# Demo-world learning check: EmbCLIP on in-world pre-trained CLIP features (it reads
 # only f_img and its goal embedding: no detector, no Done gate), 600k env steps. Needs the
 # pre-trained features of akgvp-base-learned.yaml.
 world: synthetic

@@ -1,4 +1,4 @@
-# Demo-world learning check (issue 6): EmbCLIP, which reads only f_img and its goal embedding (no
+# Demo-world learning check: EmbCLIP, which reads only f_img and its goal embedding (no
 # detector, no Done gate), 600k env steps (20x its demo budget) on tiny-scale random-init CLIP
 # features. Needs the same data as akgvp-base.yaml. About 10 min on one idle core.
 world: synthetic

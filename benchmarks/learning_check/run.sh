@@ -2,7 +2,7 @@
 # Demo-world learning check: one navigator config of this folder (default akgvp-base) vs Random
 # for one seed, through the same `akgvp train` / `akgvp evaluate` commands; prints both test-set
 # metric lines. ENVS (optional) replaces train.envs_per_worker (runs named CONFIG-eENVS-sSEED), for
-# the envs-per-update comparison of issue 16 (same env-step budget, same seeds).
+# comparing envs per update (same env-step budget, same seeds; docs/training.md).
 #   bash benchmarks/learning_check/run.sh SEED [RUNS_DIR] [CONFIG] [ENVS]    e.g. run.sh 0 runs/lc baseline
 set -euo pipefail
 seed=${1:?seed}
