@@ -8,24 +8,10 @@ weights: {clip-rn50: inworld, imagenet-rn50: inworld}   # pre-trained on the in-
 seeds: [0, 1, 2]
 base: base.yaml
 budget:
-  tiny:        # the test suite: seconds
-    # a wiring check, not a learning one. Evaluation samples with per-episode Gumbel noise that
-    # every row shares (common random numbers), so a near-uniform policy takes Random's actions.
-    # With 4 envs x 10-step rollouts, 300 steps were 7 updates (3 by the first validation, whose
-    # checkpoint won val ties), and while a policy is near uniform its actor bias gets nearly the same
-    # gradient in every network from the same seeded trajectories: rows learned one action prior
-    # (seed 0: L-sTDE, AKGVP released and CI byte-identical). 1 env x 5-step rollouts = 60 updates,
-    # one validation at the end (best.pt = the trained weights); lr 2e-2 collapses rows onto one
-    # deterministic policy. tests/test_conventions.py compares every pair of Table I's rows.
+  tiny:        # the test suite: a wiring check, not a learning one (why: docs/harness.md, "Budgets")
     train: {total_steps: 300, workers: 1, envs_per_worker: 1, rollout: 5, lr: 1.0e-2, val_every: 300, checkpoint_every: 150}
     eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
-  demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds. 30k steps is 0.02 % of the
-               # paper's budget, so lr is 10x the released 1e-4 and updates come every 10 steps
-               # (benchmarks/learning_check: the released values learn nothing in that budget).
-               # 30k was checked on validation after the move to the 0.25 m grid and the learned
-               # detector (benchmarks/learning_check/budget.sh, seed 0, val SR every 10k up to 100k):
-               # the gated AKGVP rows level off by 30k, HOZ / L-sTDE gain a few points by 50k; the
-               # time goal of `make demo` (60-90 min on 2 cores) leaves no room for 50k x 3 seeds.
+  demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds (why: docs/harness.md, "Budgets")
     train: {total_steps: 30000, workers: 1, envs_per_worker: 16, rollout: 10, lr: 1.0e-3, val_every: 10000, checkpoint_every: 5000}
     eval: {batch: 64}
   paper-size:  # the paper: 6 M episodes x 30 steps, 12 A3C workers
