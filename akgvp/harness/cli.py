@@ -1,4 +1,4 @@
-"""``akgvp spec check | run | tables | sweep``: the harness's commands."""
+"""``akgvp spec check | run | tables | paper-claims | figure3-report | sweep | wall-time``: the harness's commands."""
 
 from __future__ import annotations
 
