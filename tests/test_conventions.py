@@ -326,7 +326,7 @@ def test_tiny_variants_are_wired_distinctly_and_finished_runs_keep_one_copy(tiny
 def test_map_labels_do_not_overlap_and_the_target_keeps_its_label():
     import numpy as np
 
-    from akgvp.viz.record import LABEL_CHAR_W, LABEL_H, place_labels
+    from akgvp.viz.maplabels import LABEL_CHAR_W, LABEL_H, place_labels
 
     rng = np.random.default_rng(0)
     anchors = rng.uniform(0, 120, size=(30, 2)).astype(np.float32)  # crowded: 30 labels in 120 px

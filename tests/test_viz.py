@@ -105,11 +105,53 @@ def test_recording_verifies_and_has_the_entity_paths(tmp_path, scene, context):
     root = "/" + entity_root(3, "akgvp-base")
     for sub in ("episode", "map/image", "map/zones", "map/graph/nodes", "map/graph/edges", "map/graph/current",
                 "map/graph/subgoal", "map/graph/target", "map/objects", "map/target", "map/start", "map/trajectory",
-                "map/agent", "map/end", "camera/rgb", "policy/probs", "policy/action", "scalars/value", "scalars/reward"):
+                "map/agent", "map/end", "camera/rgb", "policy/probs", "policy/action", "scalars/value", "scalars/reward",
+                "policy/histogram/bars", "policy/histogram/values", "policy/histogram/actions", "map/labels/target",
+                "map/labels/start", "map/labels/end", "map/labels/zones"):
         assert f"{root}/{sub} " in text, sub
     assert f"{root}/map/failures " not in text  # a clean success has no failure marks
-    assert "EncodedImage:blob" in text and "BarChart:values" in text and "Scalars:scalars" in text
+    assert "EncodedImage:blob" in text and "SeriesLines:names" in text and "Scalars:scalars" in text
     assert [p.name for p in tmp_path.iterdir()] == ["ep.rrd"]  # no temporary file left behind
+
+
+def test_histogram_bars_are_the_mean_probabilities_so_far_and_the_tick_is_now():
+    from akgvp.viz.record import ACTION_COLORS, HIST_BAR, HIST_H, HIST_SLOT, histogram_image
+
+    probs = np.array([[0.5, 0.1, 0.1, 0.1, 0.1, 0.1], [0.1, 0.1, 0.1, 0.1, 0.1, 0.5]])
+    img = histogram_image(probs, 1)  # means 0.3 / 0.1 ... / 0.3; at step 1: 0.1 ... 0.5
+    assert img.shape == (int(HIST_H), int(HIST_SLOT) * 6, 4)
+    for i in (0, 5):  # the tick lies below (action 0) and above (action 5) its bar's top
+        column = img[:, int(HIST_SLOT * (i + 0.5))]
+        coloured = np.flatnonzero((column[:, :3] == ACTION_COLORS[i]).all(1))
+        black = np.flatnonzero((column[:, :3] == 0).all(1))
+        assert abs(coloured.min() - HIST_H * (1 - 0.3)) <= 1 and coloured.max() == HIST_H - 1, i
+        assert abs(black.mean() - HIST_H * (1 - probs[1, i])) <= 2, i
+    assert (img[:, : int((HIST_SLOT - HIST_BAR) / 2) - 1, :3] == 250).all()  # gaps between bars: the panel
+
+    def bar(im):
+        return int((im[:, int(HIST_SLOT / 2), :3] == ACTION_COLORS[0]).all(1).sum())
+
+    assert bar(histogram_image(probs, 0)) > bar(img)  # action 0: mean 0.5 at step 0, 0.3 at step 1
+
+
+def test_no_two_map_labels_overlap_at_any_step_even_for_an_agent_that_never_moves(scene, context):
+    """An agent that turns in place until it times out: start, failure marks, end and the target
+    all sit on one cell (the viewer once drew 'failure / start / timeout' on top of each other)."""
+    from akgvp.viz.failures import detect_failures
+    from akgvp.viz.maplabels import display_scale, label_box, overlap
+    from akgvp.viz.record import map_labels
+
+    stay = [A["RotateLeft"]] * 9 + [A["LookDown"]] * 3
+    item = RecordItem(0, "x", make_trace(scene, stay, start=0), context)
+    failures = detect_failures(item.trace)
+    assert {f.kind for f in failures} == {"spinning", "timeout"}
+    placed, scale = map_labels(item, failures), display_scale(context.smap.image.shape)
+    groups = {lab.group for lab, _ in placed}
+    assert {"target", "start", "end", "failures", "zones"} <= groups, groups
+    for t in range(len(stay) + 1):
+        shown = [label_box(lab.text, c, scale) for lab, c in placed if lab.step is None or lab.step <= t]
+        assert not any(overlap(a, b) for i, a in enumerate(shown) for b in shown[i + 1:]), t
+    assert not any(lab.text == "Fridge" for lab, _ in placed)  # the target's category is its "target: Fridge" label
 
 
 def test_frames_are_jpeg_and_the_size_stays_small(tmp_path, scene, context):
