@@ -13,8 +13,11 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections.abc import Iterable, Iterator
 from datetime import timedelta
-from typing import TextIO
+from typing import TextIO, TypeVar
+
+T = TypeVar("T")
 
 DEFAULT_EVERY_S = 30.0
 
@@ -70,6 +73,10 @@ class PlainProgress:
     def set_postfix(self, **kw) -> None:
         self.postfix = " ".join(f"{k}={v}" for k, v in kw.items())
 
+    def write(self, message: str) -> None:
+        """A message between progress lines (tqdm's ``write``)."""
+        print(message, file=self.stream, flush=True)
+
     def close(self) -> None:
         if self.last_t == -float("inf") or self.n < self.total:
             self._maybe_print(force=True)
@@ -82,3 +89,18 @@ def step_bar(total: int, initial: int = 0, desc: str = "", unit: str = "step"):
 
         return tqdm(total=total, initial=initial, unit=unit, desc=desc, dynamic_ncols=True, leave=False)
     return PlainProgress(total, initial, desc, unit)
+
+
+def track(items: Iterable[T], desc: str, unit: str = "item", total: int | None = None, enabled: bool = True) -> Iterator[T]:
+    """Iterate ``items`` behind a :func:`step_bar` (tqdm in a terminal, plain lines in a log);
+    ``enabled=False``: no progress at all."""
+    items = list(items) if total is None else items
+    bar = step_bar(len(items) if total is None else total, 0, desc, unit) if enabled else None
+    try:
+        for x in items:
+            yield x
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()

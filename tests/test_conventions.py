@@ -238,6 +238,16 @@ def test_progress_outside_a_terminal_is_plain_lines(setup, capsys, monkeypatch):
     assert max(len(ln) for ln in lines) < 200
 
 
+def test_scenes_build_in_a_log_prints_plain_lines(tmp_path: Path, capsys, monkeypatch):
+    """``dvc repro > log``: the world build's progress is lines, never tqdm's carriage returns."""
+    from akgvp.scenes.synthetic.build import build_world
+
+    monkeypatch.setenv("AKGVP_PROGRESS_EVERY", "0")
+    build_world("tiny", tmp_path, names=["FloorPlan1", "FloorPlan2"])
+    err = capsys.readouterr().err
+    assert "\r" not in err and "[scenes (tiny)] 2/2 scenes (100%)" in err, err
+
+
 def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_numbers(setup, tmp_path: Path):
     import pandas as pd
 

@@ -351,3 +351,11 @@ def test_probe_rows_keep_every_view_of_every_kth_position():
     assert len(rows) <= 16_384 and len(rows) % 16 == 0
     assert np.array_equal(np.bincount(rows % 16), np.full(16, len(rows) // 16))  # every view equally
     assert set(np.diff(rows[::16])) == {64}  # every 4th position
+
+
+def test_a_resumed_pretraining_reports_the_rate_of_the_steps_it_ran():
+    from akgvp.pretrain.cli import _rate
+
+    assert _rate(100, 0, 8, 2.0) == "100 steps x 8 in 2.0 s (400 images/s)"
+    assert _rate(100, 40, 8, 2.0) == "60 of 100 steps (resumed at 40) x 8 in 2.0 s (240 images/s)"
+    assert "nan" not in _rate(100, 100, 8, 0.0) and "already done" in _rate(100, 100, 8, 0.0)

@@ -115,11 +115,18 @@ def cmd_pretrain(args) -> int:
     out = Path(args.out) if args.out else default_weights(base, args.kind, scale)
     cfg = LoopConfig(steps=steps, batch=batch, lr=args.lr, seed=args.seed, threads=args.threads)
     meta = _trainer(args.kind)(corpus, out, scale, cfg)
-    rate = steps * batch / max(meta["seconds"], 1e-9) if not meta.get("resumed_at") else float("nan")
     print(f"pretrain {args.kind}: {out} stamp {meta['stamp']}; eval loss {meta['eval_loss_before']:.4f} -> "
-          f"{meta['eval_loss_after']:.4f}; {steps} steps x {batch} in {meta['seconds']:.1f} s ({rate:.0f} images/s)",
-          file=sys.stderr)
+          f"{meta['eval_loss_after']:.4f}; {_rate(steps, meta.get('resumed_at') or 0, batch, meta['seconds'])}", file=sys.stderr)
     return 0
+
+
+def _rate(steps: int, resumed_at: int, batch: int, seconds: float) -> str:
+    """What this invocation trained and how fast: a resumed one counts only its own steps."""
+    done = steps - resumed_at
+    if done <= 0:
+        return f"all {steps} steps x {batch} were already done (resumed)"
+    head = f"{steps} steps" if not resumed_at else f"{done} of {steps} steps (resumed at {resumed_at})"
+    return f"{head} x {batch} in {seconds:.1f} s ({done * batch / max(seconds, 1e-9):.0f} images/s)"
 
 
 def _trainer(kind: str):

@@ -7,11 +7,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
 from ...errors import InputError
 from ...paths import world_paths
 from ...profiles import get_profile
+from ...progress import track
 from .format import GRAPH_FILE
 
 
@@ -93,15 +92,15 @@ def run_import(args: argparse.Namespace) -> int:
     found = scene_folders(Path(args.path))
     out = world_paths("savn", get_profile(args.profile).name, args.data_root).scenes
     names = [n for n in _chosen(found, args) if args.force or not (out / n / META_FILE).is_file()]
-    for name in tqdm(names, desc="import savn", unit="scene"):
+    for name in track(names, "import savn", unit="scene"):
         scratch = out / f".{name}.scratch"
         try:
             scene = import_savn(found[name], room_type=args.room_type, visible_map=args.visible_map,
                                 horizons=args.horizons, incomplete=args.incomplete, grid_size=args.grid_size, scratch=scratch)
             write_scene(out / name, scene)
             if scene.grid_size != get_profile(args.profile).grid_size:
-                tqdm.write(f"note: {name} has a {scene.grid_size} m grid; profile {args.profile!r} assumes "
-                           f"{get_profile(args.profile).grid_size} m (paper-size matches the public data)")
+                print(f"note: {name} has a {scene.grid_size} m grid; profile {args.profile!r} assumes "
+                           f"{get_profile(args.profile).grid_size} m (paper-size matches the public data)", file=sys.stderr)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
     print(f"imported {len(names)} scenes into {out}")
@@ -138,7 +137,7 @@ def run_export(args: argparse.Namespace) -> int:
         base = world_paths(args.world, get_profile(args.profile).name, args.data_root).scenes
         dirs = [base / n for n in (args.scenes or get_profile(args.profile).all_scenes())]
     out = Path(args.out)
-    for d in tqdm(dirs, desc="export savn", unit="scene"):
+    for d in track(dirs, "export savn", unit="scene"):
         scene = load_scene(d)
         export_savn(scene, out / scene.name)
     print(f"exported {len(dirs)} scenes to {out}")

@@ -61,8 +61,6 @@ def write_feature_store(world, folders: dict[str, Path], encoder, store_dir: str
     ``"precomputed:<file>"``. ``encoder`` supplies the description, the expected ``(C, h, w)``
     and f_obj (``objects.npy``, its text side). Returns each scene's status ("written" | "up-to-date").
     """
-    from tqdm import tqdm
-
     from ...encoders import store
     from ...io import atomic_write_json
 
@@ -74,7 +72,9 @@ def write_feature_store(world, folders: dict[str, Path], encoder, store_dir: str
         with read_hdf5(file, "an hdf5 file of one feature map per state key"):
             pass
     status = {}
-    for scene in tqdm(world.scenes, desc="savn features", unit="scene", disable=not progress):
+    from ...progress import track
+
+    for scene in track(world.scenes, "savn features", unit="scene", enabled=progress):
         out = store_dir / scene.name
         key = store.scene_key(encoder, scene)
         old = _manifest(out / store.MANIFEST)

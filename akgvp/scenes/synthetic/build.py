@@ -188,18 +188,18 @@ def build_world(profile_name: str, root: str | Path | None = None, seed: int = 0
     Returns ``(name, "built" | "skipped", n_states)`` per scene in order. ``workers > 1`` uses a
     process pool.
     """
-    from tqdm import tqdm
-
     from ...profiles import get_profile
+    from ...progress import step_bar
 
     names = list(names) if names else get_profile(profile_name).all_scenes()
     root = None if root is None else str(root)
-    bar = tqdm(total=len(names), desc=f"scenes ({profile_name})", unit="scene", disable=not progress)
+    bar = step_bar(len(names), 0, f"scenes ({profile_name})", unit="scene") if progress else None
     results: dict[str, tuple[str, str, int]] = {}
     if workers <= 1 or len(names) == 1:
         for n in names:
             results[n] = _build_one(n, profile_name, root, seed, force)
-            bar.update()
+            if bar is not None:
+                bar.update(1)
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -209,6 +209,8 @@ def build_world(profile_name: str, root: str | Path | None = None, seed: int = 0
             for fut in as_completed(futs):
                 r = fut.result()
                 results[r[0]] = r
-                bar.update()
-    bar.close()
+                if bar is not None:
+                    bar.update(1)
+    if bar is not None:
+        bar.close()
     return [results[n] for n in names]

@@ -20,10 +20,10 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from tqdm import tqdm
 
 from ...constants import CATEGORIES, CATEGORY_INDEX, HORIZONS, ROTATIONS, room_type_of, scene_number
 from ...errors import InputError
+from ...progress import track
 from ..contract import META_FILE, Scene, SceneObject, write_scene
 from ..grid import build_transitions, grid_cells, shortest_distances
 from .settings import ThorSettings
@@ -137,7 +137,7 @@ def collect_scene(controller: ThorController, name: str, settings: ThorSettings,
     frames = np.zeros((len(xyz) * 16, *shape, 3), dtype=np.uint8)
     visible: list[list[int]] = []
     kept, dropped = [], []
-    for p in tqdm(range(len(xyz)), desc=name, unit="pos", disable=not progress):
+    for p in track(range(len(xyz)), name, unit="pos", enabled=progress):
         views = _views(controller, xyz[p], ids, shape)
         if views is None:
             dropped.append([float(xyz[p, 0]), float(xyz[p, 2])])
