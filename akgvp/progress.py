@@ -43,7 +43,8 @@ def eta(remaining: float, rate: float) -> str:
 
 class PlainProgress:
     """The part of tqdm's interface the trainer uses (``update``, ``set_postfix``, ``close``),
-    printing a plain line every :func:`every_s` seconds instead of redrawing one."""
+    printing a plain line every :func:`every_s` seconds instead of redrawing one, and the last
+    state when closed."""
 
     def __init__(self, total: int, initial: int = 0, desc: str = "", unit: str = "step", stream: TextIO | None = None,
                  every: float | None = None):
@@ -52,6 +53,7 @@ class PlainProgress:
         self.start_n, self.start_t = self.n, time.monotonic()
         self.last_t = -float("inf")
         self.postfix = ""
+        self.printed: tuple[int, str] | None = None
 
     def line(self) -> str:
         elapsed = time.monotonic() - self.start_t
@@ -63,12 +65,12 @@ class PlainProgress:
     def _maybe_print(self, force: bool = False) -> None:
         now = time.monotonic()
         if force or now - self.last_t >= self.every:
-            self.last_t = now
+            self.last_t, self.printed = now, (self.n, self.postfix)
             print(self.line(), file=self.stream, flush=True)
 
     def update(self, n: int = 1) -> None:
         self.n += int(n)
-        self._maybe_print(self.n >= self.total)
+        self._maybe_print()
 
     def set_postfix(self, **kw) -> None:
         self.postfix = " ".join(f"{k}={v}" for k, v in kw.items())
@@ -78,7 +80,8 @@ class PlainProgress:
         print(message, file=self.stream, flush=True)
 
     def close(self) -> None:
-        if self.last_t == -float("inf") or self.n < self.total:
+        """The last state, unless it is the line printed last."""
+        if self.printed != (self.n, self.postfix):
             self._maybe_print(force=True)
 
 

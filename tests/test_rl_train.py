@@ -101,6 +101,20 @@ def test_best_checkpoint_is_chosen_on_val(data_root, tmp_path):
     assert json.loads((tmp_path / "run/curves.json").read_text()) == res.curves
 
 
+def test_progress_is_reported_inside_a_chunk_and_the_log_line_ends_with_the_last_chunk(data_root, tmp_path, capsys, monkeypatch):
+    """One chunk of 4 updates (the paper profile's chunk is 500k steps): the step count reaches
+    ``progress`` after each update, not only at the chunk's end, and the same run as without it."""
+    monkeypatch.setenv("AKGVP_PROGRESS_EVERY", "0")
+    cfg = _cfg(data_root, total_steps=128, checkpoint_every=128, val_every=128)
+    seen: list[int] = []
+    res = train(cfg, tmp_path / "run", progress=seen.append)
+    assert seen == [32, 64, 96, 128]  # 4 envs x 8-step rollouts per update
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert "\r" not in "".join(lines) and lines[-1].startswith("[train akgvp-base seed 0] 128/128 steps") and "sr=" in lines[-1]
+    again = train(cfg, tmp_path / "again")
+    assert _same_state(load_checkpoint(res.last_checkpoint)["model"], load_checkpoint(again.last_checkpoint)["model"])
+
+
 def test_evaluate_writes_csv_and_is_deterministic(data_root, tmp_path):
     cfg = _cfg(data_root, total_steps=64)
     res = train(cfg, tmp_path / "run")

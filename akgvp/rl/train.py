@@ -8,7 +8,8 @@ optimiser state lives in ``last.pt``, the local resume checkpoint),
 
 Work proceeds in chunks of ``train.checkpoint_every`` env steps (see :mod:`akgvp.rl.a3c`). After
 each chunk the trainer validates if a multiple of ``train.val_every`` was crossed (and at the
-end), then writes ``last.pt``. ``resume=True`` continues from ``last.pt``: with one worker the
+end), then writes ``last.pt``. Inside a chunk (the paper profile's is 500k steps) the step count
+reaches the progress bar and ``train(..., progress=)`` after every update. ``resume=True`` continues from ``last.pt``: with one worker the
 resumed run ends with exactly the checkpoint an uninterrupted run ends with. With several
 asynchronous workers the interleaving of their updates is decided by the OS scheduler, so two
 runs (resumed or not) are statistically alike but not bit-identical.
@@ -16,7 +17,9 @@ runs (resumed or not) are statistically alike but not bit-identical.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import queue
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +40,8 @@ from .evaluate import metrics_of, run_episodes
 LAST = Path("checkpoints") / "last.pt"
 BEST = Path("checkpoints") / "best.pt"
 Log = Callable[[dict[str, float], int], None]
+#: ``progress(steps)``: the run's env steps so far, called inside chunks (after each update).
+OnSteps = Callable[[int], None]
 
 
 @dataclass
@@ -76,14 +81,19 @@ class _Pool:
         for p in self.procs:
             p.start()
 
-    def run(self, chunk: int, start: int, target: int) -> dict:
+    def run(self, chunk: int, start: int, target: int, on_steps: OnSteps) -> dict:
         with self.counter.get_lock():
             self.counter.value = start
         for q in self.commands:
             q.put((chunk, start, target))
         merged: dict = {}
         for _ in self.procs:
-            status, worker, stats = self.results.get()
+            while True:  # the shared step counter reaches on_steps while the workers run
+                try:
+                    status, worker, stats = self.results.get(timeout=1.0)
+                    break
+                except queue.Empty:
+                    on_steps(int(self.counter.value))
             if status != "ok":
                 raise RuntimeError(f"A3C worker {worker} failed: {stats}")
             for k, v in stats.items():
@@ -98,6 +108,27 @@ class _Pool:
             p.join(timeout=30)
             if p.is_alive():
                 p.terminate()
+
+
+class _Counter:
+    """The step counter :meth:`~akgvp.rl.a3c.Learner.run_chunk` takes (``get_lock()``,
+    ``value``), for the in-process learner: the same count as its local one, reported to
+    ``on_steps`` after each update."""
+
+    def __init__(self, start: int, on_steps: OnSteps):
+        self._value, self._on_steps = int(start), on_steps
+
+    def get_lock(self):
+        return contextlib.nullcontext()
+
+    @property
+    def value(self) -> int:
+        return self._value
+
+    @value.setter
+    def value(self, steps: int) -> None:
+        self._value = int(steps)
+        self._on_steps(self._value)
 
 
 def _check_resume_config(run_dir: Path, cfg: RunConfig) -> None:
@@ -139,13 +170,15 @@ def _save(run_dir: Path, name: Path, shared, optimizer, prog: _Progress) -> Path
     return save_checkpoint(run_dir / name, model=shared, optimizer=optimizer, counters=prog.counters(), extra=extra)
 
 
-def train(cfg: RunConfig, run_dir: Path, log: Log | None = None, resume: bool = True) -> TrainResult:
-    """Train ``cfg`` into ``run_dir`` (see the module docstring); ``log(metrics, steps)`` per chunk."""
+def train(cfg: RunConfig, run_dir: Path, log: Log | None = None, resume: bool = True,
+          progress: OnSteps | None = None) -> TrainResult:
+    """Train ``cfg`` into ``run_dir`` (see the module docstring); ``log(metrics, steps)`` per chunk,
+    ``progress(steps)`` inside chunks."""
     with torch_threads(cfg.train.threads):
-        return _train(cfg, Path(run_dir), log, resume)
+        return _train(cfg, Path(run_dir), log, resume, progress)
 
 
-def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> TrainResult:
+def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool, progress: OnSteps | None) -> TrainResult:
     if resume:
         _check_resume_config(run_dir, cfg)
     atomic_write_json(run_dir / "config.json", cfg.model_dump(mode="json"))
@@ -167,11 +200,22 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
     else:
         learner = Learner(cfg, ctx.world, ctx.builder, shared, shared, optimizer, 0)
     bar = step_bar(tc.total_steps, prog.steps, f"train {cfg.navigator.name} seed {cfg.seed}")
+    shown = [prog.steps]
+
+    def on_steps(steps: int) -> None:
+        steps = min(steps, tc.total_steps)
+        if steps > shown[0]:
+            bar.update(steps - shown[0])
+            shown[0] = steps
+            if progress is not None:
+                progress(steps)
+
     try:
         while prog.steps < tc.total_steps:
             start = prog.steps
             target = min((start // tc.checkpoint_every + 1) * tc.checkpoint_every, tc.total_steps)
-            stats = pool.run(prog.chunk, start, target) if pool else learner.run_chunk(prog.chunk, start, target)
+            stats = (pool.run(prog.chunk, start, target, on_steps) if pool
+                     else learner.run_chunk(prog.chunk, start, target, _Counter(start, on_steps)))
             stats["chunk_steps"] = stats["steps"] - start
             prog.steps, prog.chunk = stats["steps"], prog.chunk + 1
             prog.updates += stats["updates"]
@@ -188,8 +232,8 @@ def _train(cfg: RunConfig, run_dir: Path, log: Log | None, resume: bool) -> Trai
             prog.curves.append(point)
             _save(run_dir, LAST, shared, optimizer, prog)
             atomic_write_json(run_dir / "curves.json", prog.curves)
-            bar.update(min(prog.steps, tc.total_steps) - start)
             bar.set_postfix(reward=f"{point['train_reward']:.2f}", sr=f"{point['train_SR']:.2f}")
+            on_steps(prog.steps)
             if log is not None:
                 log(point, prog.steps)
     finally:
