@@ -11,6 +11,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install -q --upgrade pip
 	$(VENV)/bin/pip install -q torch==2.14.1 torchvision==0.29.1 -e ".[dev]"
+	$(VENV)/bin/python tools/plots_offline.py
 	touch $(STAMP)
 
 install: $(STAMP)
