@@ -1,9 +1,10 @@
 # scenes -> episodes -> features (one per encoder) -> graph (one per encoder) -> the four
 # families, each with its table. A family's runs are logged to MLflow (mlflow.db); its stage
 # outputs are the run summary, the table files, its DVC metrics (SR/SPL/DTS per row) and plots
-# (learning curves), all under reports/<profile>/, so `dvc repro` reruns a family only when its
-# spec, its data or the table code changed, and the runner inside skips every run whose digest
-# already FINISHED (a killed repro resumes).
+# (learning curves): tables, claims and figures under reports/<profile>/, the DVC metrics and plots
+# under reports/metrics/ and reports/plots/ (one path whatever the profile, so experiments
+# compare), and `dvc repro` reruns a family only when its spec, its data or the table code
+# changed; the runner inside skips every run whose digest already FINISHED (a killed repro resumes).
 vars:
   - params.yaml
 stages:
@@ -129,7 +130,7 @@ stages:
         --jobs ${jobs} --die-with-parent --summary reports/${profile}/runs/${key}.json
         && akgvp tables ${item.spec} --profile ${profile} --world ${world} --weights ${weights}
         --imagenet-weights ${imagenet_weights} --encoder-scale ${encoder_scale} --detector ${detector}
-        --out reports/${profile}/tables --metrics-dir reports/${profile}/metrics --plots-dir reports/${profile}/plots
+        --out reports/${profile}/tables --metrics-dir reports/metrics --plots-dir reports/plots
       params: [jobs, encoder_scale, detector]
       deps:
         - ${item.spec}
@@ -141,8 +142,9 @@ stages:
         - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}+det-learned
         - akgvp/harness/tables.py
         - akgvp/harness/paper_tables.json
-      # Reports live per profile (reports/<profile>/...), so `dvc exp run -S profile=tiny` writes
-      # reports/tiny/ and never overwrites the committed demo reports in reports/demo/.
+      # Tables live per profile (reports/<profile>/...), so `dvc exp run -S profile=tiny` writes
+      # reports/tiny/ and never overwrites the committed demo reports in reports/demo/; the DVC
+      # metrics and plots have one path for every profile (below), so experiments compare.
       outs:
         - reports/${profile}/runs/${key}.json:
             cache: false
@@ -156,16 +158,16 @@ stages:
             cache: false
         - reports/${profile}/tables/${item.table}-curves.png:
             cache: false
-      # Per row: SR / SPL / DTS mean and std over seeds (fractions, metres), read from MLflow.
+        # Per row: the validation curve (one line per validation, mean over seeds), drawn by the
+        # top-level `plots:` below, one chart per family with its rows overlaid.
+        - reports/plots/${key}.csv:
+            cache: false
+      # Per row: SR / SPL / DTS mean and std over seeds (fractions, metres), read from MLflow. One path
+      # for every profile (the profile is a param), so `dvc exp show` / `dvc metrics diff` compare a
+      # tiny experiment with the demo's committed numbers row by row.
       metrics:
-        - reports/${profile}/metrics/${key}.json:
+        - reports/metrics/${key}.json:
             cache: false
-      # Per row: the learning curve (val SR against env steps), averaged over seeds.
-      plots:
-        - reports/${profile}/plots/${key}:
-            cache: false
-            x: step
-            y: val_SR
   # Which of the paper's claims the tables support (akgvp/harness/paper_claims.py: the rules in its
   # docstring), from the four table CSVs the family stages wrote; the paper's numbers as reference.
   paper-claims:
@@ -204,3 +206,31 @@ stages:
           cache: false
       - reports/${profile}/figure3-zeroshot.png:
           cache: false
+# One chart per family: its rows' validation SR against env steps, overlaid (template
+# .dvc/plots/rows.json: colour = row, dash = experiment in `dvc plots diff`). The files hold one
+# line per validation, so no empty cell is drawn as a drop to 0.
+plots:
+  - Table I (main): validation SR during training:
+      template: rows
+      x: step
+      y: {reports/plots/main.csv: val_SR}
+      x_label: env steps
+      y_label: validation SR (mean over seeds)
+  - Table II (zero-shot): validation SR (seen targets) during training:
+      template: rows
+      x: step
+      y: {reports/plots/zeroshot.csv: val_SR}
+      x_label: env steps
+      y_label: validation SR on seen targets (mean over seeds)
+  - Table III (pre-training): validation SR during training:
+      template: rows
+      x: step
+      y: {reports/plots/pretraining.csv: val_SR}
+      x_label: env steps
+      y_label: validation SR (mean over seeds)
+  - Table IV (components): validation SR during training:
+      template: rows
+      x: step
+      y: {reports/plots/components.csv: val_SR}
+      x_label: env steps
+      y_label: validation SR (mean over seeds)

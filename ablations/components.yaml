@@ -9,7 +9,7 @@ weights: {clip-rn50: inworld, imagenet-rn50: inworld}   # pre-trained on the in-
 seeds: [0, 1, 2]
 budget:
   tiny:        # the test suite: a wiring check, not a learning one (why: docs/harness.md, "Budgets")
-    train: {total_steps: 300, workers: 1, envs_per_worker: 1, rollout: 5, lr: 1.0e-2, val_every: 300, checkpoint_every: 150}
+    train: {total_steps: 300, workers: 1, envs_per_worker: 1, rollout: 5, lr: 1.0e-2, entropy_coef: 0.05, val_every: 150, checkpoint_every: 150}
     eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
   demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds (why: docs/harness.md, "Budgets")
     train: {total_steps: 30000, workers: 1, envs_per_worker: 16, rollout: 10, lr: 1.0e-3, val_every: 10000, checkpoint_every: 5000}

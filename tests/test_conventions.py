@@ -73,7 +73,24 @@ def test_the_kind_and_the_view_query_are_values_the_installed_ui_knows():
     assert f'CUSTOM_MODEL_DEVELOPMENT="{KIND_TRAINING}"' in js and f'"{EXPERIMENT_KIND}"' in js
     key, value = UI_TRAINING_VIEW.split("=")
     assert f'MACHINE_LEARNING="{value}"' in js and f'.get("{key}")' in js
-    assert ui_url("7") == "http://127.0.0.1:5000/#/experiments/7/runs?workflowType=machine_learning"
+    assert ui_url("7") == "http://127.0.0.1:5000/#/experiments/7/runs?workflowType=machine_learning&viewStateShareKey=akgvp-table"
+
+
+def test_the_shared_view_is_one_the_installed_ui_reads_and_shows_the_tables_numbers(setup):
+    """The URL's view key names an experiment tag the UI loads as the page's state (its own
+    'Share' format), whose columns are the UI's canonical keys of our metrics."""
+    from akgvp.harness.tracking import SHARED_VIEW_KEY, SHARED_VIEW_PARAM, SHARED_VIEW_TAG
+
+    js = ui_bundle()
+    assert f'"{SHARED_VIEW_PARAM}"' in js and f'"{SHARED_VIEW_TAG}"' in js and '"selectedColumns"' in js
+    assert 'I=(e,t)=>e+".`"+t+"`"' in js  # the UI's column key: metrics.`test_SR`
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    exp = Tracking(uri).client.get_experiment_by_name("akgvp-main")
+    view = json.loads(exp.tags[SHARED_VIEW_TAG + SHARED_VIEW_KEY])
+    shown = {c.split("`")[1] for c in view["selectedColumns"] if c.startswith("metrics.")}
+    logged = {k for r in all_runs(uri) + all_runs(uri, parents=True) for k in r.data.metrics}
+    assert {"test_SR", "test_SPL", "test_DTS", "test_SR_mean", "test_SR_std"} <= shown <= logged
 
 
 def test_an_experiment_made_without_the_kind_gets_it(setup):
@@ -269,11 +286,13 @@ def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_num
     assert set(m) == {"Alpha", "Beta"}
     assert m["Beta"]["SR"] == pytest.approx(0.55) and m["Beta"]["SR_std"] == pytest.approx(0.0707107, rel=1e-5)
     assert m["Alpha"]["SPL"] == pytest.approx(0.075) and m["Alpha"]["DTS"] == pytest.approx(0.85) and m["Alpha"]["n"] == 2
-    curve = pd.read_csv(tmp_path / "plots" / "main" / "beta.csv")
-    assert list(curve["step"]) == [10, 20, 30, 40] and "train_reward" in curve
-    assert curve["train_reward"].tolist() == pytest.approx([0.6, 0.7, 0.8, 0.9])  # mean of seeds 0 and 1
-    assert curve["val_SR"].dropna().tolist() == pytest.approx([0.25, 0.5])
-    assert len(files) == 3
+    curve = pd.read_csv(tmp_path / "plots" / "main.csv")  # one file per family, one line per validation
+    assert list(curve.columns[:3]) == ["row", "step", "seeds"] and not curve.isna().any().any()  # no empty cell
+    beta = curve[curve["row"] == "Beta"]
+    assert list(beta["step"]) == [20, 40] and list(beta["seeds"]) == [2, 2]
+    assert beta["val_SR"].tolist() == pytest.approx([0.25, 0.5])  # mean of seeds 0 and 1
+    assert list(dict.fromkeys(curve["row"])) == ["Alpha", "Beta"]  # the spec's order
+    assert len(files) == 2
     # the CLI: default table folder per profile, and the parents get the family's table files
     from akgvp.cli import main
 

@@ -293,7 +293,9 @@ def test_sweep_trials_are_mlflow_runs_and_prune(setup, tmp_path: Path):
             assert r.info.status == "KILLED" and r.data.tags["akgvp.pruned"] == "true"
         else:
             assert t.state == optuna.trial.TrialState.COMPLETE and r.info.status == "FINISHED"
-            assert r.data.metrics["val_SR"] == pytest.approx(t.value) and "test_SR" not in r.data.metrics
+            assert r.data.metrics["val_SR_best"] == pytest.approx(t.value) and "test_SR" not in r.data.metrics
+            steps = [m.step for m in Tracking(uri).client.get_metric_history(r.info.run_id, "val_SR")]
+            assert len(steps) == len(set(steps))  # the curve's val_SR, once per step
     # the same study continues from its storage: two more trials, six kept
     again = run_sweep(setup, tmp_path, 2)  # the spec file is rewritten identically
     assert len(again.trials) == 8
@@ -347,6 +349,15 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     assert {a.path for a in t.client.list_artifacts(out[0].run_id, "eval")} >= {"eval/tde_scale.json", "eval/tde_scale.png"}
     again = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=uri, parallel=2, show_progress=False)
     assert [o.action for o in again] == ["skip", "skip", "reuse", "skip"]
+    # every seed run has exactly one parent, in its own experiment; the reusing parent refers to it
+    for o in out:
+        run = t.client.get_run(o.run_id)
+        parent = t.client.get_run(run.data.tags["mlflow.parentRunId"])
+        assert parent.info.experiment_id == run.info.experiment_id and parent.data.tags["akgvp.role"] == "parent"
+    (reusing,) = all_runs(uri, "pretraining", parents=True)
+    assert reusing.data.tags["akgvp.reused_runs"] == out[0].run_id and out[0].run_id in reusing.data.tags["mlflow.note.content"]
+    assert reusing.data.metrics["test_SR_mean"] == pytest.approx(t.client.get_run(out[0].run_id).data.metrics["test_SR"])
+    assert reusing.data.tags["mlflow.source.git.commit"] and reusing.info.status == "FINISHED"
 
     reports = tmp_path / "reports"
     args = ["--profile", "tiny", "--seeds", "0", "--data-root", tiny_data, "--tracking-uri", uri, "--out", str(reports),
@@ -517,3 +528,29 @@ def test_wall_time_commit_is_dirty_for_code_changes_not_for_the_pipelines_output
     assert not wall_time_record(0.0, "make demo", now=1.0)["commit"].endswith("+dirty")
     (tmp_path / "a.py").write_text("1\n")
     assert wall_time_record(0.0, "make demo", now=1.0)["commit"].endswith("+dirty")
+
+
+def _pid_unless_told_to_fail(item):
+    if item == "fail":
+        raise ValueError("told to fail")
+    return os.getpid()
+
+
+def test_local_workers_take_the_next_run_and_a_failed_run_gets_a_fresh_one():
+    """The start-up (interpreter, torch, MLflow) is paid once per worker, not per run; a worker
+    whose run raised is not reused."""
+    from akgvp.harness.executors import LocalExecutor
+
+    ex = LocalExecutor(_pid_unless_told_to_fail, 1)
+    got = {}
+    try:
+        for key, item in enumerate(["a", "b", "fail", "c"]):
+            ex.start(key, item)
+            deadline = time.monotonic() + 60
+            while key not in got and time.monotonic() < deadline:
+                got.update({d.key: d for d in ex.poll()})
+                time.sleep(0.05)
+    finally:
+        ex.close()
+    assert got[0].result == got[1].result != got[3].result  # reused; replaced after the failure
+    assert isinstance(got[2].error, ValueError) and "told to fail" in str(got[2].error)

@@ -135,6 +135,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if done:
         print(f"best val {spec.sweep.objective} = {study.best_value:.4f} with {study.best_params}")
     print(f"trials: {len(study.trials)} in study {study.study_name}")
+    _print_ui_hint(args.tracking_uri, [f"{spec.family}-sweep"])
     return 0
 
 
@@ -175,7 +176,7 @@ def register(sub) -> None:
     _matrix_args(t)
     t.add_argument("--out", type=Path, help="table folder (default reports/<profile>/tables: a run at another profile never overwrites the committed demo tables)")
     t.add_argument("--metrics-dir", type=Path, help="also write <dir>/<family>.json: SR/SPL/DTS mean and std per row (DVC metrics)")
-    t.add_argument("--plots-dir", type=Path, help="also write <dir>/<family>/<row>.csv: learning curves averaged over seeds (DVC plots)")
+    t.add_argument("--plots-dir", type=Path, help="also write <dir>/<family>.csv: each row's validation curve, one line per validation, mean over seeds (DVC plots)")
     t.set_defaults(func=cmd_tables)
 
     c = sub.add_parser("paper-claims", help="which of the paper's claims the tables support: claims.md and claims.json")

@@ -1,7 +1,8 @@
 """Where runs execute: one spawned process per run (``local``), in this process (``inline``) or
 on Ray (``ray``), behind one small interface the runner's claim loop drives.
 
-``local`` starts a fresh process for each run (at most ``n`` at once) and reads its result from
+``local`` runs each run in a spawned worker process (at most ``n`` at once; a worker whose run
+ended well takes the next, so the start-up is paid once per worker) and reads its result from
 a pipe: a run that raises sends its exception back (made picklable by
 :func:`akgvp.errors.portable`), and a worker that dies without a word (kill -9, the OOM killer)
 is reported with its exit status — it ends only its own run, never the others.
@@ -9,6 +10,7 @@ is reported with its exit status — it ends only its own run, never the others.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import signal
 from collections.abc import Callable
@@ -55,60 +57,94 @@ def die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def _child(fn: Callable, item, conn) -> None:
+def _serve(fn: Callable, conn) -> None:
+    """A local worker's loop: run each item the runner sends (``None``: stop) and send back
+    ``("ok", result)`` or ``("error", exception)``."""
     die_with_parent()
-    try:
-        msg = ("ok", fn(item))
-    except BaseException as e:  # noqa: BLE001  (everything goes back to the parent)
-        msg = ("error", portable(e))
-    try:
-        conn.send(msg)
-    except Exception as e:  # an unpicklable result
-        conn.send(("error", portable(e)))
+    while (item := conn.recv()) is not None:
+        try:
+            msg = ("ok", fn(item))
+        except BaseException as e:  # noqa: BLE001  (everything goes back to the parent)
+            msg = ("error", portable(e))
+        try:
+            conn.send(msg)
+        except Exception as e:  # an unpicklable result
+            conn.send(("error", portable(e)))
     conn.close()
 
 
+@dataclass
+class _Worker:
+    """One spawned worker process and the runner's end of its pipe."""
+
+    proc: object
+    conn: object
+
+    @staticmethod
+    def spawn(ctx, fn: Callable) -> _Worker:
+        here, there = ctx.Pipe(duplex=True)
+        p = ctx.Process(target=_serve, args=(fn, there), name="akgvp-run-worker")
+        p.start()
+        there.close()
+        return _Worker(p, here)
+
+    def stop(self, wait: float = 5.0) -> None:
+        with contextlib.suppress(OSError, ValueError):  # already gone
+            self.conn.send(None)
+        self.proc.join(wait)
+        if self.proc.is_alive():
+            self.proc.terminate()
+            self.proc.join(wait)
+        self.conn.close()
+
+
 class LocalExecutor:
-    """A fresh spawned process per run, at most ``n`` at once."""
+    """At most ``n`` runs at once, each in a spawned worker process. A worker whose run ended
+    well takes the next run, so a matrix pays the interpreter, torch's and MLflow's start-up
+    once per worker, not once per run; a worker whose run raised is replaced (nothing a failed
+    run left behind reaches the next), and one that dies ends only its own run."""
 
     def __init__(self, fn: Callable, n: int):
         self.fn, self.n = fn, max(1, n)
         self.ctx = mp.get_context("spawn")
         self.live: dict = {}
+        self.idle: list[_Worker] = []
 
     def free(self) -> int:
         return self.n - len(self.live)
 
     def start(self, key, item) -> None:
-        recv, send = self.ctx.Pipe(duplex=False)
-        p = self.ctx.Process(target=_child, args=(self.fn, item, send), name=f"akgvp-run-{key}")
-        p.start()
-        send.close()
-        self.live[key] = (p, recv)
+        while self.idle and not self.idle[-1].proc.is_alive():
+            self.idle.pop().stop(0)
+        w = self.idle.pop() if self.idle else _Worker.spawn(self.ctx, self.fn)
+        w.conn.send(item)
+        self.live[key] = w
 
     def poll(self) -> list[Done]:
         out = []
-        for key, (p, recv) in list(self.live.items()):
-            if not recv.poll():
-                if p.is_alive():
+        for key, w in list(self.live.items()):
+            if not w.conn.poll():
+                if w.proc.is_alive() or w.conn.poll():
                     continue
-                if not recv.poll():  # exited and nothing was sent
-                    p.join()
-                    out.append(Done(key, error=WorkerDied(p.pid, p.exitcode)))
-                    del self.live[key]
-                    recv.close()
-                    continue
+                w.proc.join()  # exited and nothing was sent
+                out.append(Done(key, error=WorkerDied(w.proc.pid, w.proc.exitcode)))
+                del self.live[key]
+                w.conn.close()
+                continue
+            keep = False
             try:
-                kind, value = recv.recv()
-                done = Done(key, result=value) if kind == "ok" else Done(key, error=value)
+                kind, value = w.conn.recv()
+                done, keep = (Done(key, result=value), True) if kind == "ok" else (Done(key, error=value), False)
             except (EOFError, OSError):
-                p.join()
-                done = Done(key, error=WorkerDied(p.pid, p.exitcode))
+                w.proc.join()
+                done = Done(key, error=WorkerDied(w.proc.pid, w.proc.exitcode))
             except Exception as e:  # a result that does not unpickle here
                 done = Done(key, error=portable(e))
-            p.join()
-            recv.close()
             del self.live[key]
+            if keep:
+                self.idle.append(w)
+            else:
+                w.stop()
             out.append(done)
         return out
 
@@ -116,11 +152,14 @@ class LocalExecutor:
         return len(self.live)
 
     def close(self) -> None:
-        for p, recv in self.live.values():
-            p.terminate()
-            p.join(5)
-            recv.close()
+        for w in self.live.values():
+            w.proc.terminate()
+            w.proc.join(5)
+            w.conn.close()
         self.live.clear()
+        for w in self.idle:
+            w.stop()
+        self.idle.clear()
 
 
 class InlineExecutor:
@@ -156,7 +195,7 @@ class RayExecutor:
     def __init__(self, fn: Callable, address: str | None):
         import ray
 
-        ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)
+        ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=True)  # runs' progress lines reach the driver's log
         self.ray, self.remote, self.refs = ray, ray.remote(num_cpus=1)(fn), {}
 
     def free(self) -> int:

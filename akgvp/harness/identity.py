@@ -26,7 +26,9 @@ TAG = "akgvp."
 RANDOM_INIT_WARNING = "RANDOM-INIT ENCODER WEIGHTS: not the paper's pretrained encoder; numbers are not comparable to the paper"
 
 #: Tracked paths that the pipeline itself rewrites while it runs; changes there are not "dirty".
-PIPELINE_OUTPUTS = ("dvc.lock", "reports")
+#: ``params.yaml`` is the pipeline's parameters, which ``dvc exp run -S`` rewrites (DVC records them
+#: with the experiment; every run logs its resolved config as params): not a change of the code.
+PIPELINE_OUTPUTS = ("dvc.lock", "reports", "params.yaml")
 
 
 def project_root() -> str:
@@ -169,7 +171,7 @@ def source_tags(job: RunJob, cwd: str | Path | None = None) -> dict[str, str]:
     head = git("rev-parse", "HEAD")
     if head:
         tags["mlflow.source.git.commit"] = head
-        tags["mlflow.source.git.branch"] = git("rev-parse", "--abbrev-ref", "HEAD")
+        tags["mlflow.source.git.branch"] = git("symbolic-ref", "--short", "-q", "HEAD")  # none when detached (dvc exp run)
         url = git("config", "--get", "remote.origin.url")
         if url:
             tags["mlflow.source.git.repoURL"] = url
@@ -211,6 +213,8 @@ def _digest(path: Path, dvc: dict[str, str]) -> str:
 
 def run_datasets(cfg: RunConfig) -> list:
     """``DatasetInput``s of the run's inputs that exist on disk (context tag = their role)."""
+    import warnings
+
     from mlflow.data.dataset_source_registry import resolve_dataset_source
     from mlflow.data.meta_dataset import MetaDataset
     from mlflow.entities import DatasetInput, InputTag
@@ -225,7 +229,10 @@ def run_datasets(cfg: RunConfig) -> list:
         if not path.exists():
             continue
         name = f"{cfg.world}/{cfg.profile}/{path.parent.name}/{path.name}"
-        ds = MetaDataset(resolve_dataset_source(str(path.resolve())), name=name, digest=_digest(path, dvc))
+        with warnings.catch_warnings():  # MLflow registers its local source twice and says so at every resolve
+            warnings.filterwarnings("ignore", message="The specified dataset source can be interpreted in multiple ways")
+            source = resolve_dataset_source(str(path.resolve()))
+        ds = MetaDataset(source, name=name, digest=_digest(path, dvc))
         out.append(DatasetInput(ds._to_mlflow_entity(), tags=[InputTag("mlflow.data.context", role)]))
     return out
 

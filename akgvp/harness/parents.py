@@ -2,8 +2,11 @@
 
 One parent run per family x variant (``Table I | AKGVP (CI)``) with the seeds' runs nested under
 it (``mlflow.parentRunId``); it holds ``test_SR_mean`` / ``test_SR_std`` ... over its FINISHED
-children and the family's table files. A sweep's Optuna study is one parent run with its trials
-nested.
+seeds and the family's table files. A sweep's Optuna study is one parent run with its trials
+nested. A seed run has exactly one parent, in its own experiment: a run that another family
+reuses (Table III "CLIP, frozen" = Table I "AKGVP (CI)") stays nested under the family that
+trained it, and the reusing parent names it by reference (tag ``akgvp.reused_runs``, its note
+links each run), its mean ± std including it.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import json
 from pathlib import Path
 
 from ..spec import RunJob
-from .identity import TAG
+from .identity import TAG, source_tags
 from .metrics import METRICS, final_metric, mean_std, metric_prefix
 
 PARENT_TAG = "mlflow.parentRunId"
@@ -48,7 +51,7 @@ def variant_parents(tracking, jobs: list[RunJob]) -> dict[tuple[str, str], str]:
     for (family, variant), group in group_jobs(jobs).items():
         j = group[0]
         tags = {TAG + "family": family, TAG + "variant": variant, TAG + "table": j.table, TAG + "profile": j.cfg.profile,
-                TAG + "world": j.cfg.world, TAG + "seeds": ",".join(str(g.seed) for g in group)}
+                TAG + "world": j.cfg.world, TAG + "seeds": ",".join(str(g.seed) for g in group), **source_tags(j)}
         out[family, variant] = parent_run(tracking, family, f"Table {j.table} | {variant}", parent_key(group), tags)
     return out
 
@@ -90,15 +93,32 @@ def fill_skipped_metrics(tracking, outcomes) -> None:
             o.metrics = {m: v for m in (*METRICS, "episodes") if (v := final_metric(logged, m, p)) is not None}
 
 
+def refer(tracking, parent_id: str, reused: list, seeds: list[int]) -> None:
+    """Name the runs a parent reuses from other families (``reused``: their MLflow runs): tag
+    ``akgvp.reused_runs`` and a note with a link to each, and on each run ``akgvp.reused_by``."""
+    lines = ["Seeds reused from another family (the same RunConfig x seed on the same data), nested there:", ""]
+    for run, seed in zip(reused, seeds, strict=True):
+        where = f"#/experiments/{run.info.experiment_id}/runs/{run.info.run_id}"
+        lines.append(f"- seed {seed}: [{run.info.run_name}]({where})")
+        by = {x for x in run.data.tags.get(TAG + "reused_by", "").split(",") if x} | {parent_id}
+        tracking.client.set_tag(run.info.run_id, TAG + "reused_by", ",".join(sorted(by)))
+    tracking.client.set_tag(parent_id, TAG + "reused_runs", ",".join(r.info.run_id for r in reused))
+    tracking.client.set_tag(parent_id, "mlflow.note.content", "\n".join(lines))
+
+
 def link_and_summarize(tracking, outcomes) -> dict[tuple[str, str], str]:
-    """After a matrix: nest every run (skipped ones too) under its family x variant parent and
-    write the parents' mean ± std. Returns the parents' run ids."""
+    """After a matrix: nest every run of a family (skipped ones too) under its family x variant
+    parent, refer to the runs reused from other families (never re-parent them) and write the
+    parents' mean ± std over both. Returns the parents' run ids."""
     fill_skipped_metrics(tracking, outcomes)
     parents = variant_parents(tracking, [o.job for o in outcomes])
     for key, parent_id in parents.items():
-        ids = [o.run_id for o in outcomes if (o.job.family, o.job.variant) == key]
-        nest(tracking, ids, parent_id)
-        summarize_parent(tracking, parent_id, ids)
+        group = [o for o in outcomes if (o.job.family, o.job.variant) == key and o.run_id]
+        nest(tracking, [o.run_id for o in group if o.action != "reuse"], parent_id)
+        reused = [o for o in group if o.action == "reuse"]
+        if reused:
+            refer(tracking, parent_id, [tracking.client.get_run(o.run_id) for o in reused], [o.job.seed for o in reused])
+        summarize_parent(tracking, parent_id, [o.run_id for o in group])
     return parents
 
 

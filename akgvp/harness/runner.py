@@ -13,6 +13,7 @@ to the runner intact (:mod:`akgvp.harness.executors`), and a worker that dies en
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import time
 from collections.abc import Callable
@@ -63,7 +64,15 @@ def run_one(cfg: RunConfig, run_dir: str | Path, tracking: RunTracker, backend: 
         tracking.log_metrics(metrics, step)
         _write_progress(run_dir, step)
 
-    result = backend.train(cfg, run_dir, log=log, resume=True)
+    last = [0.0]
+
+    def progress(steps: int) -> None:  # inside a chunk, at most every 2 s: the runner's board reads it
+        if time.monotonic() - last[0] >= 2.0:
+            last[0] = time.monotonic()
+            _write_progress(run_dir, steps)
+
+    kw = {"progress": progress} if "progress" in inspect.signature(backend.train).parameters else {}
+    result = backend.train(cfg, run_dir, log=log, resume=True, **kw)
     _write_progress(run_dir, result.steps)
     ev = evaluate_recorded(backend.evaluate, result.best_checkpoint, cfg, run_dir / "eval")
     metrics = {k: float(v) for k, v in ev.metrics.items() if isinstance(v, int | float)}

@@ -63,8 +63,12 @@ def load_runs(uri: str, spec: ExperimentSpec, jobs: list[RunJob]) -> pd.DataFram
     col = f"tags.{TAG}digest"
     digests = {identify(j).digest: j for j in jobs}
     frames = []
+    client = mlflow.MlflowClient(uri)
     for fam in [spec.family, *(f for f in FAMILIES if f != spec.family)]:
-        df = mlflow.search_runs(experiment_names=[experiment_name(fam)], filter_string="attributes.status = 'FINISHED'",
+        exp = client.get_experiment_by_name(experiment_name(fam))
+        if exp is None:  # a family that never ran (search_runs would log a warning per name)
+            continue
+        df = mlflow.search_runs(experiment_ids=[exp.experiment_id], filter_string="attributes.status = 'FINISHED'",
                                 output_format="pandas")
         if not df.empty and col in df:
             df = df[df[col].isin(digests)].copy()
@@ -348,40 +352,43 @@ def dvc_metrics(t: Table) -> dict:
     return out
 
 
-def curve_frames(t: Table, runs: pd.DataFrame, uri: str, keys: tuple[str, ...] = ("val_SR", "val_SPL", "train_reward")) -> dict[str, pd.DataFrame]:
-    """Per row (by slug): the learning curve averaged over its seeds, one line per logged step."""
+#: The validation curve's columns in the DVC plot files (mean over the seeds validated at a step).
+CURVE_KEYS: tuple[str, ...] = ("val_SR", "val_SPL", "val_DTS")
+
+
+def curve_frame(t: Table, runs: pd.DataFrame, uri: str, keys: tuple[str, ...] = CURVE_KEYS) -> pd.DataFrame:
+    """The family's validation curves for DVC: one line per row and validation step (columns
+    ``row, step, seeds, val_SR, val_SPL, val_DTS``: the mean over the seeds validated at that
+    step), rows in the spec's order. Steps without a validation have no line, so no plot draws an
+    empty cell as 0."""
     from mlflow.tracking import MlflowClient
 
-    from ..spec import slug
-
-    client, out = MlflowClient(uri), {}
-    for v in t.spec.variants:
+    client, points = MlflowClient(uri), []
+    for order, v in enumerate(t.spec.variants):
         sub = runs[runs[f"tags.{TAG}variant"] == v.name] if len(runs) else runs
-        points = [{"step": m.step, "key": key, "value": m.value} for run_id in sub.get("run_id", [])
-                  for key in keys for m in client.get_metric_history(run_id, key)]
-        if not points:
-            continue
-        frame = pd.DataFrame(points).groupby(["step", "key"])["value"].mean().unstack("key").reset_index()
-        out[slug(v.name)] = frame[["step", *[k for k in keys if k in frame]]]
-    return out
+        points += [{"order": order, "row": v.name, "run": run_id, "step": m.step, "key": key, "value": m.value}
+                   for run_id in sub.get("run_id", []) for key in keys for m in client.get_metric_history(run_id, key)]
+    columns = ["row", "step", "seeds", *keys]
+    if not points:
+        return pd.DataFrame(columns=columns)
+    per_run = pd.DataFrame(points).pivot_table(index=["order", "row", "run", "step"], columns="key", values="value").reset_index()
+    per_run = per_run.dropna(subset=[keys[0]])
+    frame = per_run.groupby(["order", "row", "step"]).agg(seeds=("run", "nunique"), **{k: (k, "mean") for k in keys if k in per_run})
+    return frame.reset_index().sort_values(["order", "step"])[[c for c in columns if c in frame.reset_index()]]
 
 
 def write_dvc(spec: ExperimentSpec, jobs: list[RunJob], uri: str, metrics_dir: str | Path | None, plots_dir: str | Path | None) -> list[Path]:
-    """``<metrics_dir>/<family>.json`` (``metrics:`` of dvc.yaml) and ``<plots_dir>/<family>/<row>.csv``
-    (``plots:``, x = step, y = val_SR), both from MLflow, so a rerun that skips every run keeps them."""
+    """``<metrics_dir>/<family>.json`` (``metrics:`` of dvc.yaml) and ``<plots_dir>/<family>.csv``
+    (the family's chart in dvc.yaml's ``plots:``: :func:`curve_frame`), both from MLflow, so a rerun
+    that skips every run keeps them."""
     t, written = build(spec, jobs, uri), []
     if metrics_dir is not None:
         path = Path(metrics_dir) / f"{spec.family}.json"
         atomic_write_bytes(path, (json.dumps(dvc_metrics(t), indent=2) + "\n").encode())
         written.append(path)
     if plots_dir is not None:
-        folder = Path(plots_dir) / spec.family
-        folder.mkdir(parents=True, exist_ok=True)
-        frames = curve_frames(t, load_runs(uri, spec, jobs), uri)
-        for stale in folder.glob("*.csv"):
-            if stale.stem not in frames:
-                stale.unlink()
-        for name, frame in frames.items():
-            atomic_write_bytes(folder / f"{name}.csv", frame.to_csv(index=False).encode())
-            written.append(folder / f"{name}.csv")
+        path = Path(plots_dir) / f"{spec.family}.csv"
+        frame = curve_frame(t, load_runs(uri, spec, jobs), uri)
+        atomic_write_bytes(path, frame.to_csv(index=False, float_format="%.6g").encode())
+        written.append(path)
     return written

@@ -29,6 +29,19 @@ EXPERIMENT_KIND, KIND_TRAINING = "mlflow.experimentKind", "custom_model_developm
 #: The URL query that opens the MLflow 3.18 UI on its training-runs view whatever the browser
 #: last chose (the UI's ``workflowType`` URL parameter wins over its localStorage).
 UI_TRAINING_VIEW = "workflowType=machine_learning"
+#: MLflow's shared view of an experiment page (its "Share" button): an experiment tag
+#: ``mlflow.sharedViewState.<key>`` holding the page state as JSON, opened by the URL parameter
+#: ``viewStateShareKey=<key>``. Ours shows the table's numbers as columns (the runs table shows no
+#: metric until chosen under "Columns"): each seed's test SR / SPL / DTS (a sweep trial's
+#: val ..._best) and each parent's mean and std over seeds; parents stay expandable into seeds.
+SHARED_VIEW_TAG, SHARED_VIEW_PARAM, SHARED_VIEW_KEY = "mlflow.sharedViewState.", "viewStateShareKey", "akgvp-table"
+
+
+def table_columns(family: str) -> list[str]:
+    """The runs table's columns of ``family``'s shared view (the UI's canonical column keys)."""
+    names = ["val_SR_best", "val_SPL_best", "val_DTS_best"] if family.endswith("-sweep") else [
+        *(f"test_{m}" for m in ("SR", "SPL", "DTS")), *(f"test_{m}_{s}" for m in ("SR", "SPL", "DTS") for s in ("mean", "std"))]
+    return ["attributes.`Dataset`", *(f"metrics.`{n}`" for n in names), "tags.`akgvp.git_commit`"]
 
 
 def default_tracking_uri(explicit: str | None = None) -> str:
@@ -37,8 +50,16 @@ def default_tracking_uri(explicit: str | None = None) -> str:
 
 
 def ui_url(experiment_id: str, base: str = "http://127.0.0.1:5000") -> str:
-    """The experiment's training-runs view in the MLflow UI at ``base``."""
-    return f"{base}/#/experiments/{experiment_id}/runs?{UI_TRAINING_VIEW}"
+    """The experiment's training-runs view in the MLflow UI at ``base``, with its SR / SPL / DTS columns."""
+    return f"{base}/#/experiments/{experiment_id}/runs?{UI_TRAINING_VIEW}&{SHARED_VIEW_PARAM}={SHARED_VIEW_KEY}"
+
+
+def experiment_tags(family: str) -> dict[str, str]:
+    """The tags of ``family``'s experiment: the training kind and the shared table view."""
+    import json
+
+    view = {"selectedColumns": table_columns(family), "orderByKey": "attributes.start_time", "orderByAsc": False}
+    return {EXPERIMENT_KIND: KIND_TRAINING, SHARED_VIEW_TAG + SHARED_VIEW_KEY: json.dumps(view)}
 
 
 def experiment_name(family: str) -> str:
@@ -123,14 +144,15 @@ class Tracking:
 
     def experiment_id(self, family: str) -> str:
         name = experiment_name(family)
+        want = experiment_tags(family)
         exp = self.client.get_experiment_by_name(name)
         if exp is not None:
-            if exp.tags.get(EXPERIMENT_KIND) != KIND_TRAINING:  # made by an older akgvp
-                self.client.set_experiment_tag(exp.experiment_id, EXPERIMENT_KIND, KIND_TRAINING)
+            for k, v in want.items():
+                if exp.tags.get(k) != v:  # made by an older akgvp
+                    self.client.set_experiment_tag(exp.experiment_id, k, v)
             return exp.experiment_id
         try:
-            return self.client.create_experiment(name, artifact_location=self._artifact_location(name),
-                                                 tags={EXPERIMENT_KIND: KIND_TRAINING})
+            return self.client.create_experiment(name, artifact_location=self._artifact_location(name), tags=want)
         except Exception:  # created meanwhile by another process
             return self.client.get_experiment_by_name(name).experiment_id
 
