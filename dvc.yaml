@@ -210,25 +210,25 @@ stages:
 # .dvc/plots/rows.json: colour = row, dash = experiment in `dvc plots diff`). The files hold one
 # line per validation, so no empty cell is drawn as a drop to 0.
 plots:
-  - Table I (main): validation SR during training:
+  - "Table I (main), validation SR during training":
       template: rows
       x: step
       y: {reports/plots/main.csv: val_SR}
       x_label: env steps
       y_label: validation SR (mean over seeds)
-  - Table II (zero-shot): validation SR (seen targets) during training:
+  - "Table II (zero-shot), validation SR on seen targets during training":
       template: rows
       x: step
       y: {reports/plots/zeroshot.csv: val_SR}
       x_label: env steps
       y_label: validation SR on seen targets (mean over seeds)
-  - Table III (pre-training): validation SR during training:
+  - "Table III (pre-training), validation SR during training":
       template: rows
       x: step
       y: {reports/plots/pretraining.csv: val_SR}
       x_label: env steps
       y_label: validation SR (mean over seeds)
-  - Table IV (components): validation SR during training:
+  - "Table IV (components), validation SR during training":
       template: rows
       x: step
       y: {reports/plots/components.csv: val_SR}
