@@ -304,30 +304,47 @@ def test_dvc_metrics_and_plots_files_from_mlflow_and_skipped_runs_keep_their_num
         assert {"tableI-main.md", "tableI-main.csv", "tableI-main.tex", "main.json"} <= arts
 
 
+def left_start(scene, start: int, actions: str) -> bool:
+    """Whether ``actions`` (an episodes.csv cell) take the agent off its start cell."""
+    state = int(start)
+    for a in map(int, str(actions).split()):
+        state = int(scene.transitions[state, a]) if a < scene.transitions.shape[1] else state
+        if state // 16 != int(start) // 16:
+            return True
+    return False
+
+
 @pytest.mark.slow
-def test_tiny_variants_are_wired_distinctly_and_finished_runs_keep_one_copy(tiny_data, tmp_path: Path, empty_db: Path):
-    """Every pair of Table I's rows, seed 0, real train/evaluate at the tiny budget: their
-    evaluations on the same episodes must not be identical (the tiny profile once left the
-    policies near uniform, so rows had byte-identical episodes.csv: Random, Baseline, HOZ and
-    AKGVP-CI first, then L-sTDE, AKGVP (released) and AKGVP-CI). Each FINISHED run keeps no local
-    copy of what MLflow holds; its weights-only best checkpoint is found through the pointer."""
+def test_the_smoke_pipelines_table_i_rows_differ_its_figure3_agents_move_and_runs_keep_one_copy(tiny_pipeline_data, tmp_path: Path,
+                                                                                                empty_db: Path):
+    """Table I at seed 0 as `dvc exp run -S profile=tiny` runs it (params.yaml's weights, scale and
+    detector; the specs' tiny budget), the real train/evaluate: no two rows take the same actions
+    on every episode (the tiny profile once left the policies near uniform, so rows had
+    byte-identical episodes.csv), at least one of Figure 3's navigators leaves its start cell in
+    Figure 3's episodes (once all twelve panels stayed there), and each FINISHED run keeps no
+    local copy of what MLflow holds; its weights-only best checkpoint is found through the pointer."""
     import itertools
 
     import pandas as pd
     import torch
 
     from akgvp.harness.artifacts import KEPT
+    from akgvp.harness.figure3_report import FIGURE3_ROWS
+    from akgvp.harness.recordings import record_episodes
     from akgvp.rl.checkpoint import load_checkpoint, resolve_checkpoint
+    from akgvp.rl.context import run_paths
+    from akgvp.scenes.world import World
     from akgvp.spec import expand, with_overrides
 
+    root, params = tiny_pipeline_data
     torch.set_num_threads(1)
     rel = Path(__file__).resolve().parents[1] / "experiments" / "main.yaml"
     spec, _ = check(rel)
-    rows = [v.name for v in spec.variants if v.name != "AKGVP (CI), oracle detector"]  # = AKGVP (CI) under the oracle
-    spec = with_overrides(spec, profile="tiny", seeds=[0], variants=rows, data_root=tiny_data,
-                          weights=RANDOM_INIT_WEIGHTS, detector="oracle")
+    spec = with_overrides(spec, profile="tiny", seeds=[0], data_root=root, encoder_scale=params["encoder_scale"],
+                          weights={"clip-rn50": params["weights"], "imagenet-rn50": params["imagenet_weights"]},
+                          detector=params["detector"])
     jobs = expand(spec, rel)
-    assert len(jobs) == len(spec.variants) >= 9
+    assert len(jobs) == len(spec.variants) >= 10
     shutil.copy(empty_db, tmp_path / "mlflow.db")
     out = run_jobs(jobs, runs_root=tmp_path / "runs", tracking_uri=f"sqlite:///{tmp_path / 'mlflow.db'}",
                    executor="inline", show_progress=False)
@@ -336,6 +353,12 @@ def test_tiny_variants_are_wired_distinctly_and_finished_runs_keep_one_copy(tiny
     same = [(a, b) for a, b in itertools.combinations(evals, 2) if list(evals[a]["actions"]) == list(evals[b]["actions"])]
     assert all(list(e["episode"]) == list(evals["Random"]["episode"]) for e in evals.values())  # the same fixed episodes
     assert not same, f"rows with identical actions on every episode: {same}"
+    episodes = list(record_episodes(jobs[0].cfg))
+    first = evals["Random"].iloc[episodes]
+    scenes = {s.name: s for s in World.open(run_paths(jobs[0].cfg).scenes, sorted(set(first["scene"]))).scenes}
+    moved = {row: [left_start(scenes[r["scene"]], r["start"], r["actions"]) for _, r in evals[row].iloc[episodes].iterrows()]
+             for row in FIGURE3_ROWS}
+    assert any(any(m) for m in moved.values()), f"no Figure 3 agent leaves its start cell: {moved}"
     t = Tracking(f"sqlite:///{tmp_path / 'mlflow.db'}")
     for o in out:
         run_dir = o.job.run_dir(tmp_path / "runs")

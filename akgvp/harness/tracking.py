@@ -41,7 +41,7 @@ def table_columns(family: str) -> list[str]:
     """The runs table's columns of ``family``'s shared view (the UI's canonical column keys)."""
     names = ["val_SR_best", "val_SPL_best", "val_DTS_best"] if family.endswith("-sweep") else [
         *(f"test_{m}" for m in ("SR", "SPL", "DTS")), *(f"test_{m}_{s}" for m in ("SR", "SPL", "DTS") for s in ("mean", "std"))]
-    return ["attributes.`Dataset`", *(f"metrics.`{n}`" for n in names), "tags.`akgvp.git_commit`"]
+    return [f"metrics.`{n}`" for n in names]
 
 
 def default_tracking_uri(explicit: str | None = None) -> str:

@@ -6,7 +6,7 @@
 #   this script:   docs/img/mlflow-screenshot.sh mlflow.db docs/img/mlflow-training-runs.png
 # The UI's GenAI / Model-training switch (MLflow >= 3.5) wins over the experiment's
 # mlflow.experimentKind tag, so the URL names the training view (?workflowType=machine_learning);
-# the runs table shows no metric columns until chosen, so the steps pick SR / SPL in "Columns".
+# the shared view of akgvp's experiments (tracking.py) picks the metric columns.
 set -euo pipefail
 db=$(realpath "$1"); out=$2; port=${PORT:-5917}; here=$(dirname "$0")
 MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false mlflow server --backend-store-uri "sqlite:///$db" \
@@ -19,12 +19,9 @@ trap 'kill $server $chrome' EXIT
 for _ in $(seq 90); do curl -sf "http://127.0.0.1:$port/health" > /dev/null && break; sleep 1; done
 exp=$(curl -sf "http://127.0.0.1:$port/api/2.0/mlflow/experiments/get-by-name?experiment_name=akgvp-main" \
       | python3 -c 'import json,sys; print(json.load(sys.stdin)["experiment"]["experiment_id"])')
-pick='(names => { const pop = document.querySelector("[data-radix-popper-content-wrapper]"); const out = [];
-  for (const n of names) { const el = [...pop.querySelectorAll("*")].filter(e => e.children.length === 0 && e.textContent.trim() === n)[0];
-    if (el) { (el.closest("[role=menuitemcheckbox],[role=option],[role=treeitem],label,li") || el).click(); out.push(n); } }
-  return out; })(["test_SR","test_SPL","test_SR_mean","test_SR_std","test_SPL_mean","test_SPL_std"])'
-python "$here/mlflow_cdp.py" "http://127.0.0.1:$port/#/experiments/$exp/runs?workflowType=machine_learning" "$out" \
-    "[...document.querySelectorAll('button')].find(b => b.textContent.trim() === 'Columns').click() || 'clicked'" \
-    "$pick" \
-    "document.dispatchEvent(new KeyboardEvent('keydown', {key: 'Escape', bubbles: true})) || 'esc'" \
-    "[...document.querySelectorAll('button')].find(b => b.getAttribute('aria-label') === 'Close').click() || 'closed'"
+# the URL akgvp run prints: the training view, and akgvp's shared view (SR / SPL / DTS and the
+# parents' mean / std as columns; ⊞ expands a parent into its seeds)
+url=$(python -c "from akgvp.harness.tracking import ui_url; print(ui_url('$exp', 'http://127.0.0.1:$port'))")
+CDP_SIZE=2400x1000 python "$here/mlflow_cdp.py" "$url" "$out" \
+    "[...document.querySelectorAll('label,button,span')].find(e => e.textContent.trim() === 'Expand rows').click() || 'expanded'" \
+    "[...document.querySelectorAll('button')].filter(b => /close/i.test(b.getAttribute('aria-label') || '')).forEach(b => b.click()) || 'closed'"

@@ -2,11 +2,14 @@
 
 Usage: python docs/img/mlflow_cdp.py URL OUT_PNG [JS ...]   (chromium already listening on :9222)
 Each JS step is evaluated in the page after the previous one, 4 s apart (React re-renders).
+$CDP_WAIT: seconds to let the page load first (default 12; the Rerun web viewer's wasm takes ~45);
+$CDP_SIZE: the window, WIDTHxHEIGHT (default 2200x1000).
 """
 
 import asyncio
 import base64
 import json
+import os
 import sys
 
 import aiohttp
@@ -28,10 +31,11 @@ async def main(url: str, out: str, steps: list[str]) -> None:
                     if msg.get("id") == n:
                         return msg.get("result", {})
 
-            await call("Emulation.setDeviceMetricsOverride", width=2200, height=1000, deviceScaleFactor=1, mobile=False)
+            width, height = map(int, os.environ.get("CDP_SIZE", "2200x1000").split("x"))
+            await call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
             await call("Page.enable")
             await call("Page.navigate", url=url)
-            await asyncio.sleep(12)
+            await asyncio.sleep(float(os.environ.get("CDP_WAIT", "12")))
             for js in steps:
                 res = await call("Runtime.evaluate", expression=js, returnByValue=True)
                 print("step:", json.dumps(res.get("result", {}).get("value"))[:300], flush=True)
