@@ -12,8 +12,8 @@ an agent that never left its start cell.
 A label's box is :data:`LABEL_CHAR_W` screen pixels per character by :data:`LABEL_H`. The viewer
 draws text at its screen size whatever the zoom, while the map shrinks to fit its view, so the
 boxes are placed in map pixels divided by the scale the map is shown at: :func:`display_scale`
-assumes a view of :data:`VIEW_PX` pixels (a map panel of a four-navigator comparison on a
-1920-pixel screen); a larger view only adds room between the labels.
+assumes a view of :data:`VIEW_PX` pixels (a navigator's map panel in the web viewer at 1800 x 1100
+is about 280 pixels high); a larger view only adds room between the labels.
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ LABEL_CHAR_W, LABEL_H = 7.0, 14.0
 #: Placement order, first placed first: the target, then the start / end / failure marks, then
 #: the zones, then every other object's category.
 RANK_TARGET, RANK_MARK, RANK_ZONE, RANK_OBJECT = 3, 2, 1, 0
-#: Side in screen pixels of the smallest map view the layout is made for.
-VIEW_PX = 360.0
+#: Side in screen pixels of the smallest map view the layout is made for (a map row of a
+#: navigator's column in the web viewer at 1800 x 1100 is about 280 pixels high).
+VIEW_PX = 240.0
 
 
 def display_scale(map_shape: Sequence[int]) -> float:

@@ -18,7 +18,7 @@ chromium --headless=new --no-sandbox --disable-quic --no-first-run --disable-bac
     --disable-sync --enable-unsafe-swiftshader --use-angle=swiftshader --hide-scrollbars --remote-debugging-address=127.0.0.1 \
     --remote-debugging-port=9222 --user-data-dir="$(mktemp -d)" about:blank > /tmp/rerun-screenshot-chrome.log 2>&1 &
 chrome=$!
-trap 'kill $viewer $chrome' EXIT
+trap 'kill $viewer $chrome; pkill -P $viewer 2>/dev/null || true' EXIT
 sleep 3
-CDP_WAIT=50 CDP_SIZE=1800x1100 python "$here/mlflow_cdp.py" \
+CDP_WAIT=100 CDP_SIZE=1800x1100 python "$here/mlflow_cdp.py" \
     "http://127.0.0.1:9093/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9879%2Fproxy" "$here/rerun-web-histogram.png"
