@@ -141,6 +141,8 @@ stages:
         - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}+det-learned
         - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}+det-learned
         - akgvp/harness/tables.py
+        - akgvp/harness/behaviour.py
+        - akgvp/harness/budget.py
         - akgvp/harness/paper_tables.json
       # Tables live per profile (reports/<profile>/...), so `dvc exp run -S profile=tiny` writes
       # reports/tiny/ and never overwrites the committed demo reports in reports/demo/; the DVC
@@ -157,6 +159,16 @@ stages:
         - reports/${profile}/tables/${item.table}-bars.png:
             cache: false
         - reports/${profile}/tables/${item.table}-curves.png:
+            cache: false
+        # Per row: how its test episodes went (near / far SR, how they ended, the actions taken),
+        # and whether its budget is at the plateau of its validation curve on every seed.
+        - reports/${profile}/tables/${item.table}-behaviour.md:
+            cache: false
+        - reports/${profile}/tables/${item.table}-behaviour.csv:
+            cache: false
+        - reports/${profile}/tables/${item.table}-budget.json:
+            cache: false
+        - reports/${profile}/tables/${item.table}-budget.png:
             cache: false
         # Per row: the validation curve (one line per validation, mean over seeds), drawn by the
         # top-level `plots:` below, one chart per family with its rows overlaid.

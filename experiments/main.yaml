@@ -33,6 +33,15 @@ variants:
       tiny: {train: {total_steps: 30}}
       demo: {train: {total_steps: 30}}
       paper-size: {train: {total_steps: 30}}
+  - name: Shortest path + Done gate
+    reference: null
+    diagnostic: true   # ours, the ceiling: shortest paths through the target's success states, nearest
+                       # first, Done at the first the detector reports (100 % with the oracle)
+    overrides: {navigator: {name: shortest-path-gated}}
+    budget:   # nothing to learn
+      tiny: {train: {total_steps: 30}}
+      demo: {train: {total_steps: 30}}
+      paper-size: {train: {total_steps: 30}}
   - name: Baseline
     reference: Baseline
     overrides: {navigator: {name: baseline}}

@@ -125,3 +125,30 @@ def test_claim_rows_are_the_specs_rows_and_references():
             ref = variants[t][row].reference
             assert ref is None or C.PAPER_KEYS.get(t, {}).get(row, row) == ref, (claim.id, row, ref)
     assert math.isclose(C._paper_stat("IV", "f_obj only", "SR").mean, 9.47)
+
+
+def _csv_with_readings(rows: dict[str, tuple[str, str, str, str]]) -> str:
+    """Table I with our further columns: (SR, SR_L5, SR argmax) per row, SPL fixed."""
+    head = "# table: hand-made\n"
+    lines = ["Navigator,Seeds,Steps,SR ours,SPL ours,DTS ours,SR_L5 ours,SR ours argmax,SPL ours argmax,SR paper,SPL paper,DTS paper"]
+    lines += [f'"{n}",3,"30",{sr},10.00 ± 1.00,0.50 ± 0.01,{far},{am},5.00 ± 1.00,,,' for n, (sr, far, am, _) in rows.items()]
+    return head + "\n".join(lines) + "\n"
+
+
+def test_far_argmax_and_ceiling_claims_read_their_own_columns_and_say_the_reading(tmp_path):
+    folder = _write(tmp_path / "t")
+    w, cap = f"Random walk + Done gate{D}", f"Shortest path + Done gate{D}"
+    rows = {"Random": ("5.00 ± 1.00", "1.00 ± 1.00", "—", ""), w: ("30.00 ± 1.00", "10.00 ± 1.00", "—", ""),
+            cap: ("90.00 ± 1.00", "88.00 ± 1.00", "—", ""), "Baseline": ("40.00 ± 1.00", "20.00 ± 1.00", "25.00 ± 1.00", ""),
+            "AKGVP (Base)": ("60.00 ± 1.00", "40.00 ± 1.00", "35.00 ± 1.00", ""),
+            "AKGVP (CI)": ("50.00 ± 1.00", "9.00 ± 1.00", "29.00 ± 1.00", "")}
+    (folder / C.TABLE_FILES["I"]).write_text(_csv_with_readings(rows))
+    items = C.report(folder)
+    far = _item(items, "I.every-row-beats-walker-far")
+    assert far["holds"] is False and far["metric"] == "SR_L5" and far["reading"] == "sampled"  # CI's 9 < 10
+    arg = _item(items, "I.akgvp-argmax-beats-walker")
+    assert arg["holds"] is False and arg["reading"] == "argmax, sampled"  # CI's 29 < the walker's 30
+    assert [c["left_value"] for c in arg["comparisons"]] == [35.0, 29.0]
+    near = _item(items, "I.akgvp-near-ceiling")  # 60 % of 90 = 54: Base 60 reaches it, CI 50 does not
+    assert near["holds"] is False and [c["right_value"] for c in near["comparisons"]] == [54.0, 54.0]
+    assert "| reading |" in C.to_markdown(items, C.read_tables(folder))

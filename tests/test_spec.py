@@ -14,7 +14,7 @@ from akgvp.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_SPECS = {
-    "experiments/main.yaml": ("I", 10), "experiments/zeroshot.yaml": ("II", 6),
+    "experiments/main.yaml": ("I", 11), "experiments/zeroshot.yaml": ("II", 6),
     "ablations/pretraining.yaml": ("III", 4), "ablations/components.yaml": ("IV", 7),
 }
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -64,7 +64,7 @@ def test_paper_specs_check_and_expand(rel: str):
 
 def test_diagnostic_rows_are_marked_and_have_no_reference(tmp_path: Path):
     diag = {rel: [v.name for v in S.load_spec(ROOT / rel).variants if v.diagnostic] for rel in PAPER_SPECS}
-    assert diag["experiments/main.yaml"] == ["Random walk + Done gate", "AKGVP (CI), oracle detector"]
+    assert diag["experiments/main.yaml"] == ["Random walk + Done gate", "Shortest path + Done gate", "AKGVP (CI), oracle detector"]
     assert diag["ablations/components.yaml"] == ["Random walk + Done gate", "AKGVP (Base), no gate (paper text)"]
     _, jobs = S.check(ROOT / "ablations/components.yaml")
     nav = {j.variant: j.cfg.navigator for j in jobs}

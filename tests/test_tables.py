@@ -25,6 +25,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # DTS 0.5/0.4/0.6 -> 0.50 m, std 0.10 m.
 CI = {0: {"SR": 0.70, "SPL": 0.30, "DTS": 0.5}, 1: {"SR": 0.74, "SPL": 0.31, "DTS": 0.4},
       2: {"SR": 0.78, "SPL": 0.35, "DTS": 0.6}}
+# The argmax reading and the behaviour summary of the same runs: SR_argmax 0.20/0.30/0.40 ->
+# 30.00 ± 10.00 %; mean length 20/30/40 -> 30.00 ± 10.00 actions; SR_far = SR_L5 = SR - 0.2.
+for _s, _m in CI.items():
+    _m.update({"SR_argmax": 0.2 + 0.1 * _s, "SPL_argmax": 0.1, "SR_L5": _m["SR"] - 0.2, "SR_far": _m["SR"] - 0.2,
+               "SR_near": 0.9, "mean_length": 20.0 + 10 * _s, "done_without_target": 0.1, "step_limit": 0.2,
+               **{f"action_{i}": 1 / 6 for i in range(6)}})
 
 
 def test_mean_std_is_sample_std():
@@ -89,7 +95,7 @@ def test_table_cells_from_runs(logged):
     assert rows.loc["EmbCLIP", "SR paper"] == ""  # no published number
     assert rows.loc["VTNet (paper only)", "SR paper"] == "70.10 ± 1.00"
     assert rows.loc["VTNet (paper only)", "SR ours"] == ""
-    assert t.provenance["runs"] == "4 finished of 30 expected"  # the demo-profile run is not ours
+    assert t.provenance["runs"] == "4 finished of 33 expected"  # the demo-profile run is not ours
     # the header names the detector most rows read, and the upper-bound row that reads the oracle
     assert t.provenance["detector"].startswith("learned (pre-trained in-world")
     assert t.provenance["detector"].endswith("; the oracle (ground truth) in 'AKGVP (CI), oracle detector'")
@@ -128,3 +134,41 @@ def test_cli_tables(logged, tmp_path: Path, capsys):
                  "--weights", "random-init", "--imagenet-weights", "random-init"]) == 0
     assert (out / "tableI-main.md").is_file()
     shutil.copytree(out, "/tmp/akgvp-tables-preview", dirs_exist_ok=True) if os.environ.get("AKGVP_PREVIEW") else None
+
+
+def test_argmax_reading_far_sr_and_departures_are_columns_and_header_lines(logged):
+    spec, jobs, uri = logged
+    t = T.build(spec, jobs, uri)
+    ci = t.frame.set_index("Navigator").loc["AKGVP (CI)"]
+    assert (ci["SR ours argmax"], ci["SPL ours argmax"], ci["SR_L5 ours"]) == ("30.00 ± 10.00", "10.00 ± 0.00", "54.00 ± 4.00")
+    assert t.frame.set_index("Navigator").loc["Random", "SR ours argmax"] == "—"  # Random only samples
+    assert "argmax" in t.provenance["readings"]
+    assert "lr 0.01 (released 0.0001) (every trained row)" in t.provenance["departures"]  # the tiny budget's lr
+
+
+def test_behaviour_summary_is_of_the_tables_runs(logged, tmp_path):
+    from akgvp.harness import behaviour
+
+    spec, jobs, uri = logged
+    t = T.build(spec, jobs, uri)
+    rows = behaviour.frame(t).set_index("Navigator")
+    ci = rows.loc["AKGVP (CI)"]
+    assert (ci["SR, L* <= 3 moves"], ci["SR, L* >= 4 moves"], ci["mean length"]) == ("90.00 ± 0.00", "54.00 ± 4.00", "30.00 ± 10.00")
+    assert ci["Done"] == "16.67 ± 0.00" and rows.loc["HOZ", "mean length"] == "—"
+    md, csv = behaviour.write(t, tmp_path)
+    assert md.read_text().startswith("# Table I (main): how the test episodes went") and "departures" in csv.read_text()
+
+
+def test_budget_report_checks_the_plateau_rule_on_every_seed(logged, tmp_path):
+    from akgvp.harness import budget
+
+    spec, jobs, uri = logged
+    data = budget.report(spec, jobs, uri)
+    ci = data["rows"]["AKGVP (CI)"]
+    assert sorted(ci["seeds"]) == ["0", "1", "2"] and ci["seeds"]["0"]["steps"] == [100, 200, 300]
+    assert not ci["at_plateau"] and not ci["seeds"]["0"]["last_two_within"]  # 2/3 SR -> SR: still climbing
+    assert "Random" not in data["rows"] and "Random walk + Done gate" not in data["rows"]  # nothing to learn
+    assert budget.seed_verdict([(1, 0.30), (2, 0.40), (3, 0.42)])["last_two_within"]
+    assert not budget.seed_verdict([(1, 0.30), (2, 0.34)])["last_two_within"]
+    files = budget.write(spec, jobs, uri, tmp_path)
+    assert [f.suffix for f in files] == [".json", ".png"] and all(f.stat().st_size for f in files)

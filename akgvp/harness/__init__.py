@@ -17,6 +17,8 @@ Four layers, listed from the ground up; a file imports only files listed before 
    ``sweep.py``: Optuna over a spec's searchable hyperparameters, trials run as the runner runs them.
 4. **Reports** — read the runs, write ``reports/``.
    ``tables.py``: Tables I-IV (Markdown, CSV, LaTeX, plots); ``paper_tables.json``: the paper's numbers.
+   ``behaviour.py``: beside each table, how each row's test episodes went (near / far SR, endings, actions).
+   ``budget.py``: beside each table, whether each row's budget is at the plateau of its val curve.
    ``paper_claims.py``: which of the paper's claims the tables support.
    ``figure3_report.py``: the paper's Figure 3 from the tables' runs.
 

@@ -87,7 +87,7 @@ def _print_ui_hint(uri: str | None, families: list[str]) -> None:
 
 
 def cmd_tables(args: argparse.Namespace) -> int:
-    from . import tables
+    from . import behaviour, budget, tables
     from .parents import log_tables_to_parents
     from .tracking import Tracking, default_tracking_uri
 
@@ -96,6 +96,7 @@ def cmd_tables(args: argparse.Namespace) -> int:
         spec, jobs = load(path, args)
         out = args.out or Path("reports") / spec.profile / "tables"
         files = tables.write(spec, jobs, uri, out) + tables.write_dvc(spec, jobs, uri, args.metrics_dir, args.plots_dir)
+        files += behaviour.write(tables.build(spec, jobs, uri), out) + budget.write(spec, jobs, uri, out)
         for f in files:
             print(f)
         log_tables_to_parents(Tracking(uri), jobs, [f for f in files if f.suffix != ".csv" or f.parent == out])

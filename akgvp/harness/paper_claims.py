@@ -47,6 +47,9 @@ TABLE_FILES: dict[str, str] = {"I": "tableI-main.csv", "II": "tableII-zeroshot.c
 PAPER_KEYS: dict[str, dict[str, str]] = {"IV": {"f_obj only": "obj", "f_img only": "img", "f_img + f_obj": "img+obj",
                                                "f_img + f_obj + f_gra": "img+obj+gra", "all four": "img+obj+gra+act"}}
 WALKER, ORACLE, CI, BASE = "Random walk + Done gate", "AKGVP (CI), oracle detector", "AKGVP (CI)", "AKGVP (Base)"
+CEILING = "Shortest path + Done gate"
+#: Share of the ceiling's SR that a navigator of the paper must reach (ours, a diagnostic claim).
+CEILING_SHARE = 0.6
 _CELL = re.compile(r"^\s*(-?\d+(?:\.\d+)?)\s*(?:±\s*(-?\d+(?:\.\d+)?)|\(n=1\))\s*$")
 
 
@@ -103,9 +106,26 @@ def read_table(path: str | Path) -> TableData:
             name = name.removesuffix(DIAGNOSTIC_MARK)
             diag.add(name)
         n = int(r["Seeds"]) if r["Seeds"].strip().isdigit() else 0
-        stats = {m: _cell(path, name, f"{m} ours", r[f"{m} ours"]) for m in ("SR", "SPL")}
+        stats = {m: _cell(path, name, col, r[col]) for col, m in _metric_columns(df.columns).items()}
         rows[name] = {m: Stat(s.mean, s.std, n if s.mean is not None else 0) for m, s in stats.items()}
     return TableData(path, dict(h for h in head if len(h) == 2), rows, diag)
+
+
+def _metric_columns(columns) -> dict[str, str]:
+    """Our percentage columns and the metric each holds: ``"SR ours" -> SR``, ``"SR_L5 ours" ->
+    SR_L5``, ``"SR ours argmax" -> SR_argmax`` (the argmax reading); DTS (metres) is not read."""
+    out = {}
+    for c in columns:
+        if c.endswith(" ours argmax"):
+            out[c] = c.removesuffix(" ours argmax") + "_argmax"
+        elif c.endswith(" ours") and not c.startswith("DTS"):
+            out[c] = c.removesuffix(" ours")
+    return out
+
+
+def reading(metric: str) -> str:
+    """Which reading of the policy a metric is of: ``argmax`` for ``*_argmax``, else ``sampled``."""
+    return "argmax" if metric.endswith("_argmax") else "sampled"
 
 
 def navigation_rows(t: TableData) -> list[str]:
@@ -244,6 +264,17 @@ def claims(tables: dict[str, TableData]) -> list[Claim]:
         nav = navigation_rows(t)
         out.append(Claim(f"{tid}.every-row-beats-walker", f"Every navigation row of Table {tid} beats '{WALKER}' (SR)", (tid,),
                          tuple((tid, r) for r in [*nav, WALKER]), tuple(_gt(tid, r, WALKER) for r in nav), paper=False))
+    nav1 = navigation_rows(t1)
+    out.append(Claim("I.every-row-beats-walker-far", f"Every navigation row of Table I beats '{WALKER}' on far episodes "
+                     "(SR_L5: shortest path >= 4 moves, L* >= 5)", ("I",), tuple(("I", r) for r in [*nav1, WALKER]),
+                     tuple(_gt("I", r, WALKER, "SR_L5") for r in nav1), paper=False))
+    out.append(Claim("I.akgvp-argmax-beats-walker", f"AKGVP (Base) and (CI) beat '{WALKER}' in the released argmax reading "
+                     "(SR_argmax against the walker's sampled SR)", ("I",), (("I", BASE), ("I", CI), ("I", WALKER)),
+                     tuple(Comparison(Term.row("I", r, "SR_argmax"), ">", Term.row("I", WALKER)) for r in (BASE, CI)), paper=False))
+    out.append(Claim("I.akgvp-near-ceiling", f"AKGVP (Base) and (CI) reach {CEILING_SHARE:.0%} of '{CEILING}' (SR)", ("I",),
+                     (("I", BASE), ("I", CI), ("I", CEILING)),
+                     tuple(Comparison(Term.row("I", r), ">=", Term.row("I", CEILING, coef=CEILING_SHARE)) for r in (BASE, CI)),
+                     paper=False))
     out.append(Claim("I.oracle-bounds-learned", f"'{ORACLE}' bounds '{CI}' from above (SR, Table I: ≥)", ("I",),
                      (("I", ORACLE), ("I", CI)), (_gt("I", ORACLE, CI, op=">="),), paper=False))
     return out
@@ -275,7 +306,7 @@ def evaluate_claim(c: Claim, tables: dict[str, TableData]) -> dict:
     def ours(t, r, m):
         return tables[t].rows.get(r, {}).get(m)
 
-    metrics = sorted({cmp.left.metric for cmp in c.comparisons})
+    metrics = sorted({t.metric for cmp in c.comparisons for t in (cmp.left, cmp.right)})
     rows = []
     for t, r in c.rows:
         entry = {"table": t, "row": r}
@@ -288,6 +319,7 @@ def evaluate_claim(c: Claim, tables: dict[str, TableData]) -> dict:
     reason = _missing(c, tables)
     paper = _judge(list(c.comparisons), _paper_stat)["holds"] if c.paper else None
     return {"id": c.id, "claim": c.text, "table": ", ".join(c.tables), "metric": ", ".join(metrics),
+            "reading": ", ".join(sorted({reading(m) for m in metrics})),
             "rows_compared": rows, "holds": None if reason else judged["holds"],
             "spreads_overlap": None if reason else judged["spreads_overlap"], "paper_holds": paper,
             "reason": reason, "comparisons": judged["comparisons"]}
@@ -327,13 +359,16 @@ def to_markdown(items: list[dict], tables: dict[str, TableData]) -> str:
     held = sum(i["holds"] is True for i in items)
     lines += ["", f"**{held} of {len(items)} claims hold**; {sum(i['holds'] is False for i in items)} do not; "
               f"{sum(i['holds'] is None for i in items)} cannot be judged (reason given).", "",
-              "| claim | holds | spreads overlap | paper holds | ours | paper (reference) |", "|---|---|---|---|---|---|"]
+              "*reading*: the policy's actions sampled (the tables' 'ours' columns) or its argmax (the released reading, "
+              "'ours argmax').", "",
+              "| claim | reading | holds | spreads overlap | paper holds | ours | paper (reference) |", "|---|---|---|---|---|---|---|"]
     for i in items:
-        ours = "; ".join(f"{r['row']} ({r['table']}) {_fmt(r.get(m))}" for r in i["rows_compared"] for m in i["metric"].split(", "))
+        ours = "; ".join(f"{r['row']} ({r['table']}) {m} {_fmt(r.get(m))}" for r in i["rows_compared"] for m in i["metric"].split(", ")
+                         if r.get(m) is not None)
         ref = "; ".join(f"{r['row']} ({r['table']}) {_fmt(r.get(m + '_paper_reference'))}" for r in i["rows_compared"]
                         for m in i["metric"].split(", "))
         why = f" — {i['reason']}" if i["reason"] else ""
-        lines.append(f"| {i['claim']}{why} | {_word(i['holds'])} | {_word(i['spreads_overlap'])} | {_word(i['paper_holds'])} "
+        lines.append(f"| {i['claim']}{why} | {i['reading']} | {_word(i['holds'])} | {_word(i['spreads_overlap'])} | {_word(i['paper_holds'])} "
                      f"| {ours} | {ref} |")
     return "\n".join(lines) + "\n"
 

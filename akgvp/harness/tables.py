@@ -25,7 +25,13 @@ from .metrics import mean_std
 from .tracking import experiment_name
 
 METRICS: tuple[str, ...] = ("SR", "SPL", "DTS")
-PERCENT: frozenset[str] = frozenset({"SR", "SPL"})
+#: Our further columns: SR on far episodes (the released "L* >= 5" bucket) and the argmax
+#: reading of the policy (``EvalConfig.readings``; Random, the walker and the ceiling have none).
+EXTRA: tuple[str, ...] = ("SR_L5", "SR_argmax", "SPL_argmax")
+#: How each run ended and what it did (``akgvp.envs.metrics.behaviour``), for the behaviour summary.
+BEHAVIOUR: tuple[str, ...] = ("SR_near", "SR_far", "mean_length", "done_without_target", "step_limit",
+                              *(f"action_{i}" for i in range(6)))
+PERCENT: frozenset[str] = frozenset({"SR", "SPL", *EXTRA, *(b for b in BEHAVIOUR if b != "mean_length")})
 FINAL_KEYS: frozenset[str] = frozenset({"SR", "SPL", "DTS", "SR_L5", "SPL_L5", "train_steps", "episodes"}
                                        | {f"test_{m}" for m in ("SR", "SPL", "DTS", "SR_L5", "SPL_L5", "episodes")})
 
@@ -105,7 +111,7 @@ def aggregate(spec: ExperimentSpec, runs: pd.DataFrame) -> pd.DataFrame:
         row: dict = {"variant": v.name, "n": len(sub)}
         steps = sub.get("metrics.train_steps", pd.Series(dtype=float)).dropna()
         row["steps"] = int(steps.mean()) if len(steps) else None
-        for m in METRICS:
+        for m in (*METRICS, *EXTRA, *BEHAVIOUR):
             row[f"{m}_mean"], row[f"{m}_std"] = mean_std(test_metric(sub, m).dropna().to_numpy())
         rows.append(row)
     return pd.DataFrame(rows)
@@ -120,6 +126,11 @@ def row_label(v) -> str:
     return v.name + (DIAGNOSTIC_MARK if v.diagnostic else "")
 
 
+def extra_column(metric: str) -> str:
+    """The printed column of one of :data:`EXTRA`: ``"SR_L5 ours"``, ``"SR ours argmax"``."""
+    return f"{metric.removesuffix('_argmax')} ours argmax" if metric.endswith("_argmax") else f"{metric} ours"
+
+
 def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
     paper = paper_tables()["tables"][spec.table]
     out = []
@@ -127,6 +138,7 @@ def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
         row = {"Navigator": row_label(v), **{c: v.columns.get(c, "") for c in spec.columns}, "Seeds": str(s["n"]),
                "Steps": "" if s["steps"] is None or pd.isna(s["steps"]) else f"{int(s['steps']):,}"}
         row.update({f"{m} ours": cell(s[f"{m}_mean"], s[f"{m}_std"], m, s["n"]) for m in METRICS})
+        row.update({extra_column(m): cell(s[f"{m}_mean"], s[f"{m}_std"], m, s["n"]) for m in EXTRA})
         ref = paper.get(v.reference, {}) if v.reference else {}
         row.update({f"{m} paper": ref_cell(ref.get(m)) for m in METRICS})
         out.append(row)
@@ -134,7 +146,8 @@ def _frame(spec: ExperimentSpec, stats: pd.DataFrame) -> pd.DataFrame:
     for name, ref in paper.items():
         if name not in used and ref.get("paper_only"):
             row = {"Navigator": f"{name} (paper only)", **{c: "" for c in spec.columns}, "Seeds": "", "Steps": ""}
-            row.update({f"{m} ours": "" for m in METRICS} | {f"{m} paper": ref_cell(ref.get(m)) for m in METRICS})
+            row.update({f"{m} ours": "" for m in METRICS} | {extra_column(m): "" for m in EXTRA}
+                       | {f"{m} paper": ref_cell(ref.get(m)) for m in METRICS})
             out.append(row)
     return pd.DataFrame(out)
 
@@ -189,6 +202,10 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
         "compute": _environment(runs),
         "std": "± is the sample standard deviation over seeds (ddof=1); the paper does not say which",
         "units": "SR and SPL in %, DTS in m",
+        "readings": ("'ours' columns: actions sampled from the policy; 'ours argmax': its most likely action, as the "
+                     "released code validates and tests (Random, the walker and the ceiling act in one reading: —); "
+                     "SR_L5: SR on the episodes whose shortest path is >= 4 moves (L* >= 5, the released bucket)"),
+        "departures": departure_line(jobs),
         "reference": "'paper' columns: published numbers (Xu et al., ICRA 2024), not ours",
     }
     diag = [v.name for v in spec.variants if v.diagnostic]
@@ -196,6 +213,23 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
         prov["diagnostics"] = (f"rows marked{DIAGNOSTIC_MARK} are ours, not rows of the paper ({', '.join(diag)}): "
                                "they show what the shared Done gate and detector give by themselves, or bound a row from above")
     return prov
+
+
+def departure_line(jobs: list[RunJob]) -> str:
+    """The header's departures from the released training (:func:`akgvp.rl.departures.departures`),
+    each with the rows it applies to ("every trained row" when it is all of them)."""
+    from ..policy.base import navigator_class
+    from ..rl.departures import departures
+
+    trained = {j.variant for j in jobs if not getattr(navigator_class(j.cfg.navigator.name), "sampled_only", False)}
+    rows: dict[str, list[str]] = {}
+    for j in jobs:
+        for d in departures(j.cfg):
+            if j.variant not in rows.setdefault(d.label, []):
+                rows[d.label].append(j.variant)
+    if not rows:
+        return "none (the released training settings)"
+    return "; ".join(f"{label} ({'every trained row' if set(r) == trained else ', '.join(r)})" for label, r in rows.items())
 
 
 def detector_line(jobs: list[RunJob]) -> str:
@@ -250,7 +284,7 @@ def to_latex(t: Table) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def _save_fig(fig, path: Path) -> None:
+def save_fig(fig, path: Path) -> None:
     import io
 
     buf = io.BytesIO()
@@ -282,7 +316,7 @@ def plot_bars(t: Table, path: Path) -> None:
     w = t.provenance["weights"].split("  **")[0]
     loud = "  — RANDOM-INIT WEIGHTS, not the paper's" if "random-init" in w else ""
     fig.suptitle(f"Table {t.spec.table}: {t.spec.title}  [{t.spec.world}/{t.spec.profile}, {w}{loud}]", fontsize=9)
-    _save_fig(fig, path)
+    save_fig(fig, path)
     plt.close(fig)
 
 
@@ -315,7 +349,7 @@ def plot_curves(t: Table, runs: pd.DataFrame, uri: str, path: Path) -> None:
         ax.set_xlabel("env steps")
     axes[0][0].legend(fontsize=7)
     fig.suptitle(f"Table {t.spec.table}: learning curves per variant (one line per seed)", fontsize=9)
-    _save_fig(fig, path)
+    save_fig(fig, path)
     plt.close(fig)
 
 
@@ -346,7 +380,7 @@ def dvc_metrics(t: Table) -> dict:
     out = {}
     for _, s in t.stats.iterrows():
         row: dict = {"n": int(s["n"])}
-        for m in METRICS:
+        for m in (*METRICS, *EXTRA):
             row[m], row[f"{m}_std"] = _num(s[f"{m}_mean"]), _num(s[f"{m}_std"])
         out[s["variant"]] = row
     return out
