@@ -19,6 +19,7 @@ stages:
     deps:
       - data/${world}/${profile}/scenes
       - akgvp/envs/cli.py        # which lists are written (val-seen: the zero-shot family's selection)
+      - akgvp/profiles.py        # how many episodes each list holds
     outs:
       - data/${world}/${profile}/episodes
   # In-world perception (akgvp/pretrain, docs/encoders.md): the corpus of scenes no navigation

@@ -76,7 +76,9 @@ PROFILES: dict[str, Profile] = {
     "demo": Profile(
         name="demo", train=tuple(range(1, 9)), val=(21, 23), test=(22, 24), grid_size=0.25,
         image_size=224, room_scale=1.0, encoder_scale="tiny", test_episodes_per_type=250,
-        val_episodes_per_type=50,
+        # 400 validation episodes: a budget is at the plateau when the last two validations agree
+        # within 3 points of SR, which 200 episodes (about +-3 points of noise) cannot tell
+        val_episodes_per_type=100,
         # The public data's 0.25 m grid and the papers' 100 / 200 evaluation steps (issue 19,
         # item 4). On the 0.5 m grid "Random walk + Done gate" with the oracle detector reached
         # 69 % SR at 100 / 200 and 53 % at 50 / 100, more than half of the best row's, so the

@@ -261,6 +261,13 @@ def test_done_gate_zeroes_done_unless_target_visible():
     with torch.no_grad():
         logits = nav(obs, None).logits
     assert (logits[1:, DONE] == 0).all() and logits[0, DONE] != 0
+    hard = make_nav("lstde", tde=False, hard_done_mask=True)  # the named departure: Done masked, not 0
+    hard.load_state_dict(nav.state_dict())
+    hard.eval()
+    with torch.no_grad():
+        masked = hard(obs, None).logits
+    assert (masked[1:, DONE] == -30).all() and masked[0, DONE] == logits[0, DONE]
+    assert torch.equal(masked[:, :DONE], logits[:, :DONE])
 
 
 def test_lstde_prior_weights_change_the_decision():

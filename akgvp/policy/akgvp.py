@@ -61,6 +61,7 @@ class AKGVPOptions(NavigatorOptions):
     dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
     vector_embed: int = Field(32, ge=1, description="Channels of the tiled f_obj and f_gra maps (our choice; the released code uses 22-channel maps).")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x the detector's report of the target in view (released code's action_at_scale; the paper is silent). Reads Obs.visible, so RunConfig.detector decides what it sees.")
+    hard_done_mask: bool = Field(False, description="Departure from the released gate (off in the paper-size profile): Done's logit is -30 instead of 0 while the detector does not report the target.")
     prev_action: ActionInput = Field("one-hot", description="What f_act reads: 'one-hot', the previous action as a 6-d one-hot (paper III-C), or 'probs', the previous step's action probabilities (the released code's last_action_probs).")
 
 
@@ -168,7 +169,7 @@ class AKGVPBase(Navigator):
         return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state}, info or None)
 
     def _gate(self, logits: Tensor, obs: Obs) -> Tensor:
-        return done_gate(logits, obs) if self.opts.done_gate else logits
+        return done_gate(logits, obs, hard=self.opts.hard_done_mask) if self.opts.done_gate else logits
 
 
 @register_navigator

@@ -261,11 +261,23 @@ def random_keep(batch: int, p_zero: float, device: torch.device | None = None) -
 DONE_GATE_SCALE: float = 0.58
 
 
-def done_gate(logits: Tensor, obs, scale: float = DONE_GATE_SCALE) -> Tensor:
+#: Done's logit where the hard mask closes it (``done_gate(hard=True)``): probability ~0.
+MASKED_LOGIT: float = -30.0
+
+
+def done_gate(logits: Tensor, obs, scale: float = DONE_GATE_SCALE, hard: bool = False) -> Tensor:
     """Released ``actor_out * action_at``: ``logits (B, 6)`` with Done's logit times
     ``scale * visible[target]`` (so 0 while the detector does not report the target), others
-    unchanged. ``obs``: an :class:`akgvp.policy.base.Obs` (reads ``visible`` and ``target``)."""
+    unchanged. ``hard`` (a departure from the released code, ``hard_done_mask``): Done's logit is
+    ``MASKED_LOGIT`` while the detector does not report the target, instead of 0, so a policy that
+    has not yet learnt to keep Done's probability low cannot stop blind. ``obs``: an
+    :class:`akgvp.policy.base.Obs` (reads ``visible`` and ``target``)."""
     seen = obs.visible.gather(1, obs.target.view(-1, 1)).float()
     gate = torch.ones_like(logits)
     gate[:, DONE] = scale * seen[:, 0]
-    return logits * gate
+    gated = logits * gate
+    if not hard:
+        return gated
+    closed = torch.zeros_like(logits)
+    closed[:, DONE] = MASKED_LOGIT * (1.0 - seen[:, 0])
+    return gated + closed

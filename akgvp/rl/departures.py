@@ -47,6 +47,8 @@ def departures(cfg: RunConfig, released_reward: dict[str, float] | None = None) 
         out.append(Departure("episode", f"{tc.max_episode_steps}-step training episodes (released {RELEASED_EPISODE_STEPS})"))
     if tc.entropy_coef != RELEASED_ENTROPY:
         out.append(Departure("entropy", f"entropy {tc.entropy_coef:g} (released {RELEASED_ENTROPY:g})"))
+    if cfg.navigator.options.get("hard_done_mask"):
+        out.append(Departure("hard_done_mask", "Done masked while the detector does not report the target (released: its logit is 0)"))
     rel = released_reward if released_reward is not None else (cls.released_reward if cls is not None else {})
     for term in ("move_bonus", "progress"):
         if getattr(tc.rewards, term) != float(rel.get(term, 0.0)):

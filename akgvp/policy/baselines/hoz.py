@@ -41,6 +41,7 @@ class HOZOptions(NavigatorOptions):
     zones: int = Field(8, ge=2, description="Zones per room when the graph is built from the world context (HOZ: 8).")
     epsilon: float = Field(0.5, gt=0, description="Eq.-3 adjacency distance (m) when built from the world context.")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
+    hard_done_mask: bool = Field(False, description="Departure from the released gate (off in the paper-size profile): Done's logit is -30 instead of 0 while the detector does not report the target.")
     prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")
 
 
@@ -156,5 +157,5 @@ class HOZNavigator(Navigator):
         ]
         logits, value, h, c = self.core(self.fusion(torch.cat(maps, 1)), state["h"], state["c"])
         if self.opts.done_gate:
-            logits = done_gate(logits, obs)
+            logits = done_gate(logits, obs, hard=self.opts.hard_done_mask)
         return NavOutput(logits, value, {"h": h, "c": c, **hl_state}, info)

@@ -55,6 +55,7 @@ class LSTDEOptions(NavigatorOptions):
     update_scale: float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view (released update_co 5.0).")
     memory: int = Field(MEMORY, ge=1, description="Views remembered for novelty (released stack_length 20; 1 reproduces its slot-0 overwrite).")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
+    hard_done_mask: bool = Field(False, description="Departure from the released gate (off in the paper-size profile): Done's logit is -30 instead of 0 while the detector does not report the target.")
     prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")
 
 
@@ -142,7 +143,7 @@ class LSTDENavigator(Navigator):
             s = self._scale(kappa)
             logits, info["tde_scale"] = tde_logits(logits, cf, s), s
         if self.opts.done_gate:
-            logits = done_gate(logits, obs)
+            logits = done_gate(logits, obs, hard=self.opts.hard_done_mask)
         new_state = {"h": h, "c": c, "prior_alpha": alpha, "prior_memory": memory, "prior_kappa": kappa}
         return NavOutput(logits, value, new_state, info)
 
