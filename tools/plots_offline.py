@@ -24,6 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / ".dvc" / "plots" / "offline.html"
 #: The file of each package that DVC's CDN URL names.
+#: npm without a registry can wait for minutes; ``make install`` must not.
+NPM_TIMEOUT_S = 120
 BUILDS = {"vega": "build/vega.min.js", "vega-lite": "build/vega-lite.min.js", "vega-embed": "build/vega-embed.min.js"}
 PAGE = """<!DOCTYPE html>
 <html>
@@ -59,7 +61,8 @@ def pinned_versions() -> dict[str, str]:
 def fetch(versions: dict[str, str], folder: Path) -> dict[str, str]:
     """``npm pack`` each package into ``folder``; returns ``{package: minified script}``."""
     specs = [f"{name}@{v}" for name, v in versions.items()]
-    subprocess.run(["npm", "pack", "--silent", *specs], cwd=folder, check=True, capture_output=True, text=True)
+    subprocess.run(["npm", "pack", "--silent", *specs], cwd=folder, check=True, capture_output=True, text=True,
+                   timeout=NPM_TIMEOUT_S)
     out = {}
     for name, version in versions.items():
         with tarfile.open(folder / f"{name}-{version}.tgz") as tar:
@@ -91,6 +94,9 @@ def main() -> int:
         except subprocess.CalledProcessError as e:
             print(f"plots_offline: npm pack failed ({e.stderr.strip()[:300]}); `dvc plots show` keeps DVC's CDN page",
                   file=sys.stderr)
+            return 0
+        except (subprocess.TimeoutExpired, OSError) as e:
+            print(f"plots_offline: npm pack did not finish ({e}); `dvc plots show` keeps DVC's CDN page", file=sys.stderr)
             return 0
     OUT.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = OUT.with_suffix(".html.tmp")
