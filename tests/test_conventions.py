@@ -37,7 +37,7 @@ def setup(tmp_path: Path, empty_db: Path, monkeypatch):
     base = tmp_path / "data" / "synthetic" / "tiny"
     (base / "episodes").mkdir(parents=True)
     for split in ("val", "test"):
-        (base / "episodes" / f"{split}.json").write_text(json.dumps([{"split": split}]))
+        (base / "episodes" / f"{split}.json").write_text(json.dumps({"header": {"split": split}, "episodes": []}))
     for kind in ("features", "graphs"):
         (base / kind / "clip-rn50-tiny@random-init").mkdir(parents=True)
         (base / kind / "clip-rn50-tiny@random-init" / "manifest.json").write_text(json.dumps({"kind": kind}))

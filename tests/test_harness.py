@@ -365,7 +365,8 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
     assert main(["tables", *(str(root / r) for r in TINY_ROWS), *args]) == 0
     md = (reports / "tableIV-components.md").read_text()
     assert "1 finished of 7 expected" in md and "(n=1)" in md
-    assert len(list(reports.glob("*.png"))) == 8
+    tables = ["tableI-main", "tableII-zeroshot", "tableIII-pretraining", "tableIV-components"]
+    assert {p.name for p in reports.glob("*.png")} == {f"{t}-{kind}.png" for t in tables for kind in ("bars", "curves", "budget")}
 
 
 def test_dvc_hashes_of_the_runs_inputs_become_valid_tag_keys_and_outputs_are_not_tagged(tmp_path: Path, monkeypatch):
