@@ -15,7 +15,7 @@ budget:
     train: {total_steps: 300, workers: 1, envs_per_worker: 1, rollout: 5, lr: 1.0e-2, entropy_coef: 0.05, val_every: 150, checkpoint_every: 150}
     eval: {batch: 32, max_steps: 30, max_steps_living_room: 30}
   demo:        # dvc repro on a 2-core laptop: all four tables x 3 seeds (why: docs/harness.md, "Budgets")
-    train: {total_steps: 30000, workers: 1, envs_per_worker: 16, rollout: 10, lr: 1.0e-3, val_every: 10000, checkpoint_every: 5000}
+    train: {total_steps: 100000, workers: 1, envs_per_worker: 16, rollout: 10, lr: 1.0e-3, max_episode_steps: 100, val_every: 20000, checkpoint_every: 20000}
     eval: {batch: 64}
   paper-size:  # the paper: 6 M episodes x 30 steps, 12 A3C workers
     train: {total_steps: 180000000, workers: 12, envs_per_worker: 1, val_every: 1000000, checkpoint_every: 500000}
