@@ -22,11 +22,8 @@ budget:
 variants:
   - name: Baseline
     reference: Baseline
-    overrides: {navigator: {name: baseline}}
-    budget:   # no Done gate: it must learn from the reward alone when to stop, which takes it
-              # 50k-100k steps here (benchmarks/learning_check, baseline.yaml); at 30k it stays at
-              # Random's level. The Steps column shows the longer budget.
-      demo: {train: {total_steps: 100000, val_every: 25000}}
+    overrides: {navigator: {name: baseline}}   # no Done gate: it learns when to stop from the
+                                                # reward alone, in the family's budget (docs/navigators.md)
   - name: EmbCLIP
     reference: EmbCLIP
     overrides: {navigator: {name: embclip}}
