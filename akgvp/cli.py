@@ -12,7 +12,7 @@ import importlib
 import importlib.util
 import sys
 
-from .errors import InputError, disk_full, is_disk_full
+from .errors import DISK_SPACE, InputError, disk_full, is_disk_full
 
 #: Modules that contribute sub-commands, in pipeline order.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -42,16 +42,30 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except InputError as e:
-        print(f"akgvp: error: {e}", file=sys.stderr)
+        print(f"akgvp: error: {_with_output_options(e, args)}", file=sys.stderr)
         return 2
     except OSError as e:  # a full disk anywhere (scenes build, train, ...): name the file
         if not is_disk_full(e):
             raise
-        print(f"akgvp: error: {disk_full(e.filename or '<unknown file>')}", file=sys.stderr)
+        print(f"akgvp: error: {_with_output_options(disk_full(e.filename or '<unknown file>'), args)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("akgvp: interrupted (rerun the same command to resume)", file=sys.stderr)
         return 130
+
+
+#: Options that say where a command writes, as ``argparse`` stores them.
+OUTPUT_OPTIONS = ("data_root", "runs_root", "run_dir", "out", "figures", "rrd")
+
+
+def _with_output_options(e: InputError, args: argparse.Namespace) -> InputError:
+    """A full-disk error with the options of *this* command that write elsewhere (``akgvp train``
+    has ``--run-dir``, not ``--data-root``); any other error as it is."""
+    if e.field != DISK_SPACE:
+        return e
+    flags = [f"--{k.replace('_', '-')}" for k in OUTPUT_OPTIONS if k in vars(args)]
+    tail = f", or pass another {' / '.join(flags)}" if flags else ""
+    return InputError(e.file, e.field, e.expected.removesuffix(")") + tail + ")", e.got)
 
 
 if __name__ == "__main__":

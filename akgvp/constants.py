@@ -45,6 +45,16 @@ def scene_name(room_type: str, number: int) -> str:
     return f"FloorPlan{ROOM_OFFSET[room_type] + number}"
 
 
+def is_ithor_name(name: str) -> bool:
+    """``name`` is ``FloorPlanN`` with N one of iTHOR's 1-30, 201-230, 301-330, 401-430."""
+    import re
+
+    if not re.fullmatch(r"FloorPlan\d+", name):
+        return False
+    n = int(name.removeprefix("FloorPlan"))
+    return any(ROOM_OFFSET[rt] < n <= ROOM_OFFSET[rt] + 30 for rt in ROOM_TYPES)
+
+
 def room_type_of(name: str) -> str:
     """Room type of an iTHOR scene name: ``"FloorPlan215" -> "living_room"``."""
     n = int(name.removeprefix("FloorPlan"))

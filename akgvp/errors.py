@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+import re
 from pathlib import Path
 
 
@@ -31,6 +32,49 @@ class InputError(Exception):
         return (type(self), (self.file, self.field, self.expected, got))
 
 
+def field_path(loc: tuple, prefix: str = "") -> str:
+    """A pydantic error location as a field path: ``("variants", 2, "overrides")`` ->
+    ``"variants[2].overrides"`` (after ``prefix``)."""
+    path = prefix
+    for part in loc:
+        path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
+    return path or "(top level)"
+
+
+def from_validation(file: str | Path | None, e, prefix: str = "", model: type | None = None) -> InputError:
+    """The :class:`InputError` of a pydantic ``ValidationError`` ``e`` (its first error): the
+    field path (after ``prefix``), what the rule asks for in this project's words
+    (:func:`akgvp.fields.expected`) and the value given. With ``model`` (the validated class), an
+    unknown key names the fields that exist where it stands."""
+    from .fields import expected
+
+    err = e.errors()[0]
+    got = err.get("input")
+    want = expected(err)
+    if err.get("type") == "extra_forbidden":
+        known = _known_fields(model, err["loc"][:-1])
+        want = f"no field {err['loc'][-1]!r} here (a typo?{f' fields here: {known}' if known else ''})"
+        got = err["loc"][-1]
+    return InputError(file, field_path(err["loc"], prefix), want, None if isinstance(got, dict | list) else got)
+
+
+def _known_fields(model: type | None, loc: tuple) -> list[str]:
+    """Field names of the pydantic model found at ``loc`` inside ``model`` (empty if unknown)."""
+    import typing
+
+    from pydantic import BaseModel
+
+    for part in loc:
+        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+            return []
+        if isinstance(part, int) or part not in model.model_fields:
+            continue  # a list index / dict key: the item type is looked up below
+        ann = model.model_fields[part].annotation
+        args = [a for a in typing.get_args(ann) if isinstance(a, type) and issubclass(a, BaseModel)]
+        model = args[0] if args else ann
+    return sorted(model.model_fields) if isinstance(model, type) and issubclass(model, BaseModel) else []
+
+
 #: errno values of a full disk or quota.
 DISK_FULL = (28, 122)  # ENOSPC, EDQUOT
 
@@ -43,12 +87,20 @@ def disk_full(path: str | Path, need: int | None = None) -> InputError:
     probe = next((q for q in (p, *p.parents) if q.exists()), Path("."))
     free = shutil.disk_usage(probe).free
     want = f"{need / 1e6:,.1f} MB free on its file system" if need else "free space on its file system"
-    return InputError(path, "disk space", f"{want} (free some space or pass another --data-root / --runs-root)",
-                      f"no space left on device ({free / 1e6:,.1f} MB free)")
+    return InputError(path, DISK_SPACE, f"{want} (free some space there)", f"no space left on device ({free / 1e6:,.1f} MB free)")
+
+
+#: The ``field`` of :func:`disk_full`'s error (the command line adds where else it can write).
+DISK_SPACE = "disk space"
+#: numpy's ``tofile`` / ``np.save`` on a full disk: a short ``fwrite``, an ``OSError`` without errno.
+_SHORT_WRITE = re.compile(r"\d+ requested and \d+ written")
 
 
 def is_disk_full(e: BaseException) -> bool:
-    return isinstance(e, OSError) and e.errno in DISK_FULL
+    """``e`` is a full disk or quota: errno ENOSPC / EDQUOT, or numpy's short write (no errno)."""
+    if not isinstance(e, OSError):
+        return False
+    return e.errno in DISK_FULL or (e.errno is None and bool(_SHORT_WRITE.search(str(e))))
 
 
 class RemoteError(RuntimeError):

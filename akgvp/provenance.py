@@ -1,10 +1,14 @@
 """What a run is beyond its RunConfig: the data it reads and the machine it computes on.
 
-:func:`data_identity` fingerprints the artifacts a run opens — the feature store (every scene's
-manifest: scene digest, array sha256, compute mode fp32/bf16), the knowledge graphs (manifests
-with each ``.npz``'s sha256, M, epsilon) and the episode lists (val and the evaluation split) —
-so :func:`identify` can fold them into the run's digest: a rebuilt graph, re-encoded features
-or a new episode list make a new run instead of reusing a stale FINISHED one.
+The run identity is one rule (docs/harness.md, "Run identity"): the resolved config
+(:meth:`akgvp.rl.config.RunConfig.identity`, hashed by :func:`akgvp.spec.digest`) plus the
+content of every file the run reads, listed once by :func:`run_inputs`: the feature store
+(every scene's manifest: scene digest, array sha256, compute mode fp32/bf16), the knowledge
+graphs it opens (manifests with each ``.npz``'s sha256, M, epsilon), every episode list it uses
+(the list that selects checkpoints, ``val`` or ``val-seen`` for zero-shot, and the evaluation
+list) and the learned detector's weights file. :func:`data_identity` fingerprints them and
+:func:`identify` folds them into the run's digest: a rebuilt graph, re-encoded features, a new
+episode list or another detector make a new run instead of reusing a stale FINISHED one.
 :func:`compute_env` says which CPU, ISA, torch / BLAS build and threads computed it.
 """
 
@@ -17,6 +21,7 @@ import json
 import platform
 from pathlib import Path
 
+from .machine import cpu_flags, cpu_model
 from .rl.config import RunConfig
 
 #: CPU features that change which kernels (and so which rounding) torch uses.
@@ -42,33 +47,52 @@ def _json(path: Path) -> dict:
     return data if isinstance(data, dict) else {}
 
 
-def data_identity(cfg: RunConfig) -> dict[str, str]:
-    """``{name: value}`` of the data ``cfg`` reads (``"missing"`` where not built yet):
-    ``features`` / ``graphs`` / ``episodes`` (sha256 over their manifests and files),
-    ``features.compute`` (the scenes' compute modes), ``graph.zones`` and ``graph.epsilon``
-    (from the graph manifest)."""
+def run_inputs(cfg: RunConfig) -> dict[str, Path]:
+    """Every file or folder ``cfg``'s run reads, by role: ``features`` (the store), ``graphs``
+    (the folder its navigator opens: ``+det-learned`` with the learned detector, ``zeroshot/``
+    for zero-shot), ``episodes.<split>`` for each list it uses (the validation list that selects
+    checkpoints and the evaluation list) and ``detector`` (the learned detector's weights file)."""
     from .envs.episodes import SPLIT_FILES
-    from .rl.context import encoder_tag, run_paths
+    from .rl.context import encoder_tag, graph_tag, run_paths, validation_split
 
     paths = run_paths(cfg)
     try:
-        tag = encoder_tag(cfg)
+        tag, gtag = encoder_tag(cfg), graph_tag(cfg)
     except Exception:  # a weights file that does not exist: the run reports it itself
-        tag = f"{cfg.encoder.name}@{cfg.encoder.weights}"
-    store = paths.features(tag)
+        tag = gtag = f"{cfg.encoder.name}@{cfg.encoder.weights}"
+    graphs = paths.graphs(gtag)
+    out = {"features": paths.features(tag), "graphs": graphs / "zeroshot" if cfg.train.zero_shot else graphs}
+    for split in sorted({validation_split(cfg), cfg.eval.episodes}):
+        out[f"episodes.{split}"] = Path(paths.episodes) / SPLIT_FILES[split]
+    if cfg.detector == "learned":
+        from .pretrain.detector import default_detector_weights
+
+        out["detector"] = Path(cfg.detector_weights) if cfg.detector_weights else default_detector_weights(paths.base)
+    return out
+
+
+def data_identity(cfg: RunConfig) -> dict[str, str]:
+    """``{name: value}`` of the data ``cfg`` reads (:func:`run_inputs`; ``"missing"`` where not
+    built yet): ``features`` / ``graphs`` (sha256 over their manifests, which hold their arrays'
+    sha256), ``episodes`` (over every list's bytes), ``detector`` (the weights file's sha256),
+    ``features.compute`` (the scenes' compute modes), ``graph.zones`` and ``graph.epsilon`` (from
+    the graph manifest)."""
+    inputs = run_inputs(cfg)
+    store, gdir = inputs["features"], inputs["graphs"]
     feats = _folder_manifests(store, "*/manifest.json") | _folder_manifests(store, "manifest.json")
     compute = sorted({str(_json(store / k).get("compute", "?")) for k in feats if k != "manifest.json"})
-    gdir = paths.graphs(tag) / ("zeroshot" if cfg.train.zero_shot else "")
-    graphs = _folder_manifests(gdir, "*/manifest.json")
     cont = _json(gdir / "continuous" / "manifest.json")
-    eps = {s: _file_sha(Path(paths.episodes) / SPLIT_FILES[s]) for s in sorted({"val", cfg.eval.episodes})}
+    eps = {k.removeprefix("episodes."): _file_sha(v) for k, v in inputs.items() if k.startswith("episodes.")}
 
     def h(d: dict) -> str:
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest() if d else "missing"
 
-    return {"features": h(feats), "features.compute": ",".join(compute) or "missing", "graphs": h(graphs),
-            "graph.zones": str(cont.get("zones", "missing")), "graph.epsilon": str(cont.get("epsilon", "missing")),
-            "episodes": h(eps) if any(v != "missing" for v in eps.values()) else "missing"}
+    out = {"features": h(feats), "features.compute": ",".join(compute) or "missing", "graphs": h(_folder_manifests(gdir, "*/manifest.json")),
+           "graph.zones": str(cont.get("zones", "missing")), "graph.epsilon": str(cont.get("epsilon", "missing")),
+           "episodes": h(eps) if any(v != "missing" for v in eps.values()) else "missing"}
+    if "detector" in inputs:
+        out["detector"] = _file_sha(inputs["detector"])
+    return out
 
 
 def identify(job):
@@ -80,28 +104,6 @@ def identify(job):
     data = data_identity(job.cfg)
     blob = json.dumps({"config": digest(job.cfg), "data": data}, sort_keys=True)
     return dataclasses.replace(job, digest=hashlib.sha256(blob.encode()).hexdigest())
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``), else what :mod:`platform` knows: for run tags and
-    every benchmark's header."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("model name", "Model")):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _cpu_flags() -> set[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("flags", "Features")):
-                return set(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return set()
 
 
 def _blas() -> str:
@@ -124,7 +126,7 @@ def compute_env() -> dict[str, str]:
     import numpy as np
     import torch
 
-    flags = _cpu_flags()
+    flags = cpu_flags()
     return {"cpu": cpu_model(), "isa": ",".join(f for f in ISA_FLAGS if f in flags) or "none",
             "torch": torch.__version__, "blas": _blas(), "mkldnn": str(torch.backends.mkldnn.is_available()),
             "numpy": np.__version__, "threads": str(torch.get_num_threads()), "python": platform.python_version()}

@@ -9,8 +9,10 @@ A spec is composed by reference + overrides, never by deep inheritance::
 
 Every layer is validated by :meth:`RunConfig.model_validate` as it is applied, so an error names
 the spec file and the field path of the layer that broke it (``variants[2].overrides.train.lr``).
-The digest of a run is the SHA-256 of its resolved RunConfig (canonical JSON): the identity the
-runner uses to skip finished runs and resume killed ones.
+The digest of a run is the SHA-256 of its resolved RunConfig's identity (:meth:`RunConfig.identity`:
+defaults filled in, ``auto`` resolved, canonical JSON); :func:`akgvp.provenance.identify` folds the
+content of every file the run reads into it: the identity the runner uses to skip finished runs,
+reuse equal ones and resume killed ones (docs/harness.md, "Run identity").
 """
 
 from __future__ import annotations
@@ -22,20 +24,19 @@ import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import Any, Literal, get_args
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .errors import InputError
+from .errors import InputError, from_validation
+from .fields import Float, Seed
+from .io import read_yaml
 from .profiles import PROFILES
 from .rl.config import RunConfig
 
 Family = Literal["main", "zeroshot", "pretraining", "components"]
 #: Every family, in table order (I-IV); one MLflow experiment each.
 FAMILIES: tuple[str, ...] = get_args(Family)
-#: A seed: an integer (not a bool) numpy's and torch's generators both take, 0 ... 2**32 - 1.
-Seed = Annotated[StrictInt, Field(ge=0, le=2**32 - 1)]
 
 #: Pretrained weights of each encoder when a spec asks for ``pretrained``.
 PRETRAINED_WEIGHTS: dict[str, str] = {"clip-rn50": "openai", "imagenet-rn50": "IMAGENET1K_V2"}
@@ -50,8 +51,8 @@ class SearchParam(_Model):
 
     path: str = Field(description="Dotted RunConfig field path, e.g. 'train.lr' or 'train.entropy_coef'.")
     kind: Literal["float", "int", "categorical"] = Field(description="Optuna distribution type.")
-    low: float | None = Field(None, description="Lower bound (float/int).")
-    high: float | None = Field(None, description="Upper bound (float/int).")
+    low: Float | None = Field(None, description="Lower bound (float/int).")
+    high: Float | None = Field(None, description="Upper bound (float/int).")
     log: bool = Field(False, description="Sample on a log scale (float/int).")
     choices: list[Any] | None = Field(None, description="Values of a categorical parameter.")
 
@@ -59,9 +60,9 @@ class SearchParam(_Model):
     def _bounds(self) -> SearchParam:
         if self.kind == "categorical":
             if not self.choices:
-                raise ValueError("a categorical parameter needs non-empty 'choices'")
+                raise ValueError("non-empty 'choices' for a categorical parameter")
         elif self.low is None or self.high is None or self.low >= self.high:
-            raise ValueError("a float/int parameter needs 'low' < 'high'")
+            raise ValueError("'low' < 'high' for a float/int parameter")
         return self
 
 
@@ -84,6 +85,17 @@ class Variant(_Model):
     overrides: dict[str, Any] = Field(default_factory=dict, description="RunConfig overrides (nested dict) applied on top of the spec's defaults and budget.")
     budget: dict[str, dict[str, Any]] = Field(default_factory=dict, description="Per profile name: this row's own budget overrides, applied after 'overrides' (e.g. an unfrozen encoder is far slower).")
 
+    @field_validator("budget")
+    @classmethod
+    def _budget_profiles(cls, v: dict) -> dict:
+        return _profile_keys(v)
+
+    @model_validator(mode="after")
+    def _no_reference_when_diagnostic(self) -> Variant:
+        if self.diagnostic and self.reference:
+            raise ValueError(f"reference: null (a diagnostic row has no paper reference; given {self.reference!r})")
+        return self
+
 
 class ExperimentSpec(_Model):
     """One experiment family = one paper table."""
@@ -102,26 +114,40 @@ class ExperimentSpec(_Model):
     variants: list[Variant] = Field(min_length=1, description="The table rows.")
     sweep: SweepSpec = Field(default_factory=SweepSpec, description="Hyperparameters marked searchable for Optuna.")
 
-    @model_validator(mode="after")
-    def _checks(self) -> ExperimentSpec:
-        names = [v.name for v in self.variants]
+    @field_validator("budget")
+    @classmethod
+    def _budget_profiles(cls, v: dict) -> dict:
+        return _profile_keys(v)
+
+    @field_validator("profile")
+    @classmethod
+    def _known_profile(cls, v: str) -> str:
+        if v not in PROFILES:
+            raise ValueError(f"one of {sorted(PROFILES)}")
+        return v
+
+    @field_validator("seeds")
+    @classmethod
+    def _unique_seeds(cls, v: list[int]) -> list[int]:
+        if len(set(v)) != len(v):
+            raise ValueError(f"seeds given once each, got {v}")
+        return v
+
+    @field_validator("variants")
+    @classmethod
+    def _unique_names(cls, v: list[Variant]) -> list[Variant]:
+        names = [x.name for x in v]
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise ValueError(f"variant names must be unique, repeated: {dup}")
-        bad = [v.name for v in self.variants if v.diagnostic and v.reference]
-        if bad:
-            raise ValueError(f"a diagnostic row has no paper reference: {bad}")
-        if len(set(self.seeds)) != len(self.seeds):
-            raise ValueError("seeds must be unique")
-        bad = sorted(set(self.budget) - set(PROFILES))
-        if bad:
-            raise ValueError(f"budget keys must be profile names {sorted(PROFILES)}, got {bad}")
-        bad = sorted({k for v in self.variants for k in v.budget} - set(PROFILES))
-        if bad:
-            raise ValueError(f"variant budget keys must be profile names {sorted(PROFILES)}, got {bad}")
-        if self.profile not in PROFILES:
-            raise ValueError(f"profile must be one of {sorted(PROFILES)}, got {self.profile!r}")
-        return self
+            raise ValueError(f"variant names given once each, repeated: {dup}")
+        return v
+
+
+def _profile_keys(budget: dict) -> dict:
+    bad = sorted(set(budget) - set(PROFILES))
+    if bad:
+        raise ValueError(f"profile names {sorted(PROFILES)} as keys, got {bad}")
+    return budget
 
 
 @dataclass(frozen=True)
@@ -159,11 +185,10 @@ def deep_merge(base: dict, override: dict) -> dict:
 
 
 def digest(cfg: RunConfig) -> str:
-    """SHA-256 hex of the canonical JSON of the resolved RunConfig (the run's identity).
-
-    ``data_root`` is left out: where the data lies is not what the run is (DVC hashes of the
-    data are tagged on the run instead)."""
-    blob = json.dumps(cfg.model_dump(mode="json", exclude={"data_root"}), sort_keys=True, separators=(",", ":"))
+    """SHA-256 hex of the canonical JSON of :meth:`RunConfig.identity` (the config part of a run's
+    identity: defaults filled in, ``auto`` resolved; where the data lies and which device computes
+    are left out). :func:`akgvp.provenance.identify` adds the content of the files the run reads."""
+    blob = json.dumps(cfg.identity(), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
@@ -179,45 +204,18 @@ def flatten(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _loc(prefix: str, err: dict) -> str:
-    path = prefix
-    for part in err["loc"]:
-        path += f"[{part}]" if isinstance(part, int) else (f".{part}" if path else str(part))
-    return path or "<root>"
-
-
-def _raise(file: Path, prefix: str, e: ValidationError) -> None:
-    err = e.errors()[0]
-    got = err.get("input")
-    raise InputError(file, _loc(prefix, err), err["msg"].removeprefix("Value error, "), got if not isinstance(got, dict) else None) from None
-
-
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (YAML keeps the last)."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            if key in seen:
-                raise yaml.constructor.ConstructorError(None, None, f"duplicated key {key!r} (YAML would keep only the last)", key_node.start_mark)
-            seen.add(key)
-        return super().construct_mapping(node, deep)
+def _raise(file: Path, prefix: str, e: ValidationError, model: type[BaseModel] = RunConfig) -> None:
+    err = from_validation(file, e, prefix, model)
+    first = e.errors()[0]
+    if model is ExperimentSpec and first["type"] == "extra_forbidden" and len(first["loc"]) == 1 and first["loc"][0] in RunConfig.model_fields:
+        key = first["loc"][0]
+        err = InputError(file, key, f"a spec field (one of {sorted(ExperimentSpec.model_fields)}); RunConfig fields "
+                         f"such as {key!r} go under 'defaults:' (or a variant's 'overrides:')", key)
+    raise err from None
 
 
 def _read_yaml(path: Path) -> Any:
-    if not path.is_file():
-        raise InputError(path, "<file>", "an existing YAML file", "missing")
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise InputError(path, f"byte {e.start}", "UTF-8 text", repr(e.object[e.start : e.start + 4])) from None
-    try:
-        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506  (a SafeLoader subclass)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark else "<yaml>"
-        raise InputError(path, where, "valid YAML", str(getattr(e, "problem", e))) from None
+    return read_yaml(path, "an existing YAML file")
 
 
 def load_spec(path: str | Path) -> ExperimentSpec:
@@ -225,11 +223,11 @@ def load_spec(path: str | Path) -> ExperimentSpec:
     path = Path(path)
     data = _read_yaml(path)
     if not isinstance(data, dict):
-        raise InputError(path, "<root>", "a mapping of spec fields", type(data).__name__)
+        raise InputError(path, "(top level)", "a mapping of spec fields", type(data).__name__)
     try:
         return ExperimentSpec.model_validate(data)
     except ValidationError as e:
-        _raise(path, "", e)
+        _raise(path, "", e, ExperimentSpec)
         raise  # unreachable
 
 
@@ -301,7 +299,7 @@ def with_overrides(spec: ExperimentSpec, *, profile: str | None = None, world: s
     try:
         return ExperimentSpec.model_validate(data)
     except ValidationError as e:
-        _raise(Path(file or "<command line>"), "", e)
+        _raise(Path(file or "<command line>"), "", e, ExperimentSpec)
         raise
 
 

@@ -361,10 +361,10 @@ HEAD = "family: main\ntable: I\ntitle: t\n"
 
 
 @pytest.mark.parametrize("text,field,expected", [
-    (HEAD + "title: again\nvariants: [{name: A}]\n", "line 4", "duplicated key 'title'"),
+    (HEAD + "title: again\nvariants: [{name: A}]\n", "line 4", "expected each key once per mapping, got \"'title' again"),
     (HEAD + "seeds: [-1]\nvariants: [{name: A}]\n", "seeds[0]", "greater than or equal to 0"),
     (HEAD + "seeds: [9223372036854775808]\nvariants: [{name: A}]\n", "seeds[0]", "less than or equal to 4294967295"),
-    (HEAD + "seeds: [true]\nvariants: [{name: A}]\n", "seeds[0]", "valid integer"),
+    (HEAD + "seeds: [true]\nvariants: [{name: A}]\n", "seeds[0]", "expected an integer (true/false is not a number)"),
     (HEAD + "variants: [{name: A, overrides: {encoder: {weights: /nope/w.pt}}}]\n", "variants[0].overrides.encoder.weights", "existing weights file"),
     (HEAD + "weights: {clip-rn50: nope.pt}\nvariants: [{name: A}]\n", "weights.clip-rn50", "existing weights file"),
     (HEAD + "profile: tiny\nbudget: {demo: {train: {total_steps: -5}}}\nvariants: [{name: A}]\n", "budget.demo.train.total_steps", "greater than"),

@@ -137,27 +137,27 @@ def test_command_line_overrides(minimal: Path):
 
 
 BAD = [
-    ("family: main\ntable: I\ntitle: t\nvariants: [{name: A}]\ncolour: red\n", "colour", "Extra inputs"),
-    ("family: nope\ntable: I\ntitle: t\nvariants: [{name: A}]\n", "family", "Input should be"),
+    ("family: main\ntable: I\ntitle: t\nvariants: [{name: A}]\ncolour: red\n", "colour", "no field 'colour' here"),
+    ("family: nope\ntable: I\ntitle: t\nvariants: [{name: A}]\n", "family", "expected one of 'main'"),
     ("family: main\ntable: I\ntitle: t\nvariants: []\n", "variants", "at least 1"),
-    ("family: main\ntable: I\ntitle: t\nvariants: [{name: A}, {name: A}]\n", "<root>", "unique"),
-    ("family: main\ntable: I\ntitle: t\nbudget: {huge: {}}\nvariants: [{name: A}]\n", "<root>", "profile names"),
+    ("family: main\ntable: I\ntitle: t\nvariants: [{name: A}, {name: A}]\n", "variants", "given once each"),
+    ("family: main\ntable: I\ntitle: t\nbudget: {huge: {}}\nvariants: [{name: A}]\n", "budget", "profile names"),
     ("family: main\ntable: I\ntitle: t\nvariants: [{name: A}, {name: B, overrides: {train: {lr: fast}}}]\n",
-     "variants[1].overrides.train.lr", "valid number"),
+     "variants[1].overrides.train.lr", "expected a number (not text)"),
     ("family: main\ntable: I\ntitle: t\nvariants: [{name: A, overrides: {train: {lrr: 1}}}]\n",
-     "variants[0].overrides.train.lrr", "Extra inputs"),
+     "variants[0].overrides.train.lrr", "no field 'lrr' here"),
     ("family: main\ntable: I\ntitle: t\nvariants: [{name: A, overrides: {navigator: {name: warp-drive}}}]\n",
      "variants[0].overrides.navigator.name", "one of"),
     ("family: main\ntable: I\ntitle: t\nvariants: [{name: A, overrides: {navigator: {name: akgvp-base, options: {use_sonar: true}}}}]\n",
-     "variants[0].overrides.navigator.options.use_sonar", "Extra inputs"),
+     "variants[0].overrides.navigator.options.use_sonar", "no field 'use_sonar' here"),
     ("family: main\ntable: I\ntitle: t\nvariants: [{name: A}]\nsweep: {params: [{path: train.nope, kind: float, low: 0, high: 1}]}\n",
      "sweep.params[0].path", "dotted RunConfig field"),
     ("family: main\ntable: I\ntitle: t\nvariants: [{name: A}]\nsweep: {params: [{path: train.lr, kind: float, low: 1, high: 0}]}\n",
      "sweep.params[0]", "low"),
     ("family: main\ntable: I\ntitle: t\ncolumns: [Frozen]\nvariants: [{name: A}]\n", "variants[0].columns", "Frozen"),
-    ("family: main\ntable: I\ntitle: t\nbase: missing.yaml\nvariants: [{name: A}]\n", "<file>", "existing YAML"),
+    ("family: main\ntable: I\ntitle: t\nbase: missing.yaml\nvariants: [{name: A}]\n", "(file)", "existing YAML"),
     ("family: main\ntable: [I\n", "line", "valid YAML"),
-    ("- just\n- a list\n", "<root>", "mapping"),
+    ("- just\n- a list\n", "(top level)", "mapping"),
 ]
 
 

@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..errors import InputError
-from ..io import file_sha256
+from ..io import expect_path, file_sha256
 
 RANDOM_INIT = "random-init"
 #: The in-world pre-trained weights of the world and profile at hand (``akgvp pretrain clip|imagenet``
@@ -83,8 +83,7 @@ def _inworld_source(file: Path | None) -> WeightsSource:
     if file is None:
         raise InputError(None, "weights", f"'{INWORLD}' only where the world's data folder is known (features, graph, run)", INWORLD)
     how = "run `akgvp pretrain clip|imagenet` for this world and profile (dvc stage pretrain@clip|imagenet)"
-    if not file.is_file():
-        raise InputError(file, "weights", f"the in-world pre-trained weights ({how})", "missing")
+    expect_path(file, "weights", "file", f"the in-world pre-trained weights ({how})")
     stamp = _inworld_stamp(file, file_sha256(file))
     if stamp is None:
         raise InputError(Path(str(file) + ".stamp.json"), "sha256", f"the stamp sidecar of {file.name} naming its sha256 ({how})",
@@ -94,13 +93,14 @@ def _inworld_source(file: Path | None) -> WeightsSource:
 
 def load_error(e: Exception) -> str:
     """A weights-loading exception in one line, without torch's advice to set weights_only=False
-    (foreign files are never unpickled here)."""
+    (foreign files are never unpickled here): a file holding pickled code says so
+    (:func:`akgvp.io.torch_load_problem`)."""
+    from ..io import REFUSED_PICKLE
+
     text = f"{type(e).__name__}: {e}"
-    for cut in ("Weights only load failed", "(1) In PyTorch 2.6", "\n"):
-        if cut in text[1:]:
-            text = text[: text.index(cut, 1)].rstrip(" .:") + (" (not a plain tensor state dict)" if cut != "\n" else "")
-            break
-    return text[:300]
+    if "Weights only load failed" in text:
+        return REFUSED_PICKLE
+    return text.strip().splitlines()[0][:300]
 
 
 def _inworld_stamp(path: Path, sha: str) -> str | None:

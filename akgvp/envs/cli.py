@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from ..constants import ZERO_SHOT_HELD_OUT, ZERO_SHOT_SEEN
+from ..fields import Seed, arg
 from ..paths import world_paths
 from ..profiles import get_profile
 from ..scenes.world import World
@@ -16,7 +17,7 @@ def register(sub) -> None:
     b.add_argument("--profile", default="demo")
     b.add_argument("--world", default="synthetic")
     b.add_argument("--data-root", default=None)
-    b.add_argument("--seed", type=int, default=0, help="seed of the episode draw")
+    b.add_argument("--seed", type=arg(Seed), default=0, help="seed of the episode draw")
     b.set_defaults(func=build)
     i = es.add_parser("import", help="the paper's public episode lists (test_val_split/*.pkl) as our episode lists")
     i.add_argument("dir", metavar="DIR", help="folder of <room_type>_<val|test>_22.pkl (or its parent holding test_val_split/)")

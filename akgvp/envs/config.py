@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ..fields import Float
+
 
 class RewardConfig(BaseModel):
     """Rewards of one step. The paper states +5 on success and -0.01 per step. The released
@@ -19,10 +21,10 @@ class RewardConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    success: float = Field(5.0, description="Reward for Done while a target instance is visible (replaces every other term of that step).")
-    step: float = Field(-0.01, description="Reward of every other action (a Done without the target included).")
-    move_bonus: float | None = Field(None, description="Added for every MoveAhead, successful or not (released judge(): +0.01 in all three codes, so a move nets 0). None: the navigator's released value.")
-    progress: float | None = Field(None, ge=0, description="Coefficient c of the distance term c * max(d_prev - d_now, 0), d the xz distance (m) from the agent to the nearest instance of the target; 0 on an episode's first action (released distance_reward(): 0.1 in AKGVP and L-sTDE, absent in HOZ). None: the navigator's released value.")
+    success: Float = Field(5.0, description="Reward for Done while a target instance is visible (replaces every other term of that step).")
+    step: Float = Field(-0.01, description="Reward of every other action (a Done without the target included).")
+    move_bonus: Float | None = Field(None, description="Added for every MoveAhead, successful or not (released judge(): +0.01 in all three codes, so a move nets 0). None: the navigator's released value.")
+    progress: Float | None = Field(None, ge=0, description="Coefficient c of the distance term c * max(d_prev - d_now, 0), d the xz distance (m) from the agent to the nearest instance of the target; 0 on an episode's first action (released distance_reward(): 0.1 in AKGVP and L-sTDE, absent in HOZ). None: the navigator's released value.")
 
     def resolved(self, released: dict[str, float]) -> RewardConfig:
         """This config with every ``None`` term taken from ``released`` (absent there: 0.0)."""

@@ -91,6 +91,8 @@ def load_episodes(path: str | Path, scenes: dict[str, Scene] | None = None) -> l
     data = read_json(path, "an episode list (run `akgvp episodes build`)")
     if not isinstance(data.get("episodes"), list):
         raise InputError(path, "episodes", "a list of episodes under key 'episodes'")
+    if not data["episodes"]:
+        raise InputError(path, "episodes", "at least one episode (rerun `akgvp episodes build` or import the lists again)", "an empty list")
     out = []
     for i, e in enumerate(data["episodes"]):
         if not isinstance(e, dict) or set(e) != {"scene", "target", "start", "shortest"}:
@@ -131,9 +133,13 @@ def _check_episode(path: Path, i: int, ep: Episode, scenes: dict[str, Scene], ou
     if not 0 <= ep.start < scene.n_states:
         raise InputError(path, f"episodes[{i}].start", f"a state index of {ep.scene} in [0, {scene.n_states})", ep.start)
     c = CATEGORY_INDEX[ep.target]
-    d = float(scene.distances[ep.start, c])
-    if not (d < np.inf and (not ours or (d > 0 and split_state(np.array([ep.start]))[2][0] == 0))):
+    d = int(scene.distances[ep.start, c])  # -1: the target is absent from the scene or unreachable from the start
+    if d < 0:
+        raise InputError(path, f"episodes[{i}].start", f"a state of {ep.scene} from which {ep.target} is reachable ({ep.target} "
+                         f"{'is absent from the scene' if not scene.categories_present[c] else 'cannot be reached from this state'}: "
+                         "an impossible episode; is it in the right scene?)", ep.start)
+    if ours and not (d > 0 and split_state(np.array([ep.start]))[2][0] == 0):
         raise InputError(path, f"episodes[{i}].start", f"a horizon-0 state of {ep.scene} from which {ep.target} is reachable "
                          "and not yet visible (is the episode in the right scene?)", ep.start)
-    if int(d) != ep.shortest:
-        raise InputError(path, f"episodes[{i}].shortest", f"{int(d)}, the scene's shortest path to {ep.target} (stale episode list?)", ep.shortest)
+    if d != ep.shortest:
+        raise InputError(path, f"episodes[{i}].shortest", f"{d}, the scene's shortest path to {ep.target} (stale episode list?)", ep.shortest)

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..constants import CATEGORIES, ROOM_TYPES, ZERO_SHOT_HELD_OUT
 from ..errors import InputError
+from ..fields import PositiveFloat, Seed, arg
 from ..paths import world_paths
 from ..profiles import get_profile
 
@@ -44,8 +45,8 @@ def register(sub) -> None:
     b.add_argument("--weights", default="random-init", help="encoder weights: the --weights its feature store was built with (inworld | random-init | a tag | a file)")
     b.add_argument("--scale", default="auto", choices=("auto", "full", "tiny"), help="encoder scale (auto: the profile's)")
     b.add_argument("--zones", default="auto", help="M, K-means zones per room (auto: the profile's; HOZ's 8, tiny 4)")
-    b.add_argument("--epsilon", type=float, default=0.5, help="eq. 3 Manhattan threshold in metres")
-    b.add_argument("--seed", type=int, default=0, help="K-means seed")
+    b.add_argument("--epsilon", type=arg(PositiveFloat), default=0.5, help="eq. 3 Manhattan threshold in metres")
+    b.add_argument("--seed", type=arg(Seed), default=0, help="K-means seed")
     b.add_argument("--out", default=None, help="output folder (default <data>/<world>/<profile>/graphs/<tag>)")
     b.add_argument("--figures", default=None, help="picture folder (default reports/graph/<world>-<profile>/<tag>)")
     b.add_argument("--no-figures", action="store_true", help="skip the pictures")

@@ -18,6 +18,7 @@ import torch
 from pydantic import Field
 from torch import Tensor, nn
 
+from ..fields import Float, Int
 from .base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from .common import (
     ACT_EMBED,
@@ -56,10 +57,10 @@ class AKGVPOptions(NavigatorOptions):
     use_obj: bool = Field(True, description="Feed f_obj (Table IV).")
     use_gra: bool = Field(True, description="Feed f_gra from the high-level controller (Table IV).")
     use_act: bool = Field(True, description="Feed f_act, the previous action one-hot (Table IV).")
-    hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released code: 512).")
-    lstm_layers: int = Field(2, ge=1, description="LSTM layers (released code: nn.LSTM(3136, 512, 2)).")
-    dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
-    vector_embed: int = Field(32, ge=1, description="Channels of the tiled f_obj and f_gra maps (our choice; the released code uses 22-channel maps).")
+    hidden: Int = Field(HIDDEN, ge=1, description="LSTM hidden size (released code: 512).")
+    lstm_layers: Int = Field(2, ge=1, description="LSTM layers (released code: nn.LSTM(3136, 512, 2)).")
+    dropout: Float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+    vector_embed: Int = Field(32, ge=1, description="Channels of the tiled f_obj and f_gra maps (our choice; the released code uses 22-channel maps).")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x the detector's report of the target in view (released code's action_at_scale; the paper is silent). Reads Obs.visible, so RunConfig.detector decides what it sees.")
     hard_done_mask: bool = Field(False, description="Departure from the released gate (off in the paper-size profile): Done's logit is -30 instead of 0 while the detector does not report the target.")
     prev_action: ActionInput = Field("one-hot", description="What f_act reads: 'one-hot', the previous action as a 6-d one-hot (paper III-C), or 'probs', the previous step's action probabilities (the released code's last_action_probs).")
@@ -70,11 +71,11 @@ class AKGVPCIOptions(AKGVPOptions):
     parser; see docs/navigators.md, "AKGVP-CI")."""
 
     counterfactual: Literal["zeros", "ones", "random"] = Field("zeros", description="Counterfactual replacement of the observation (the f_img map): L-sTDE --TDE_mode (README: zero; parser default random).")
-    tau: float = Field(0.5, description="Threshold tau of s = clamp(kappa - tau, -0.001, 0.8): L-sTDE --TDE_threshold (README: 0.5; parser default 2.0, which never lets s > 0 since kappa < 1).")
-    train_zero_p: float = Field(0.5, ge=0, le=1, description="Training-time probability of zeroing the observation (f_img map) per row and step (L-sTDE rand_zero: 0.5).")
-    fixed_scale: float | None = Field(None, description="Use this s instead of the kappa-derived one (ablations, tests).")
-    update_scale: float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view, the kappa of the TDE scale (L-sTDE update_co 5.0).")
-    memory: int = Field(MEMORY, ge=1, description="Views remembered for novelty (L-sTDE stack_length 20).")
+    tau: Float = Field(0.5, description="Threshold tau of s = clamp(kappa - tau, -0.001, 0.8): L-sTDE --TDE_threshold (README: 0.5; parser default 2.0, which never lets s > 0 since kappa < 1).")
+    train_zero_p: Float = Field(0.5, ge=0, le=1, description="Training-time probability of zeroing the observation (f_img map) per row and step (L-sTDE rand_zero: 0.5).")
+    fixed_scale: Float | None = Field(None, description="Use this s instead of the kappa-derived one (ablations, tests).")
+    update_scale: Float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view, the kappa of the TDE scale (L-sTDE update_co 5.0).")
+    memory: Int = Field(MEMORY, ge=1, description="Views remembered for novelty (L-sTDE stack_length 20).")
 
 
 def _build_controller(graphs, controller):

@@ -40,7 +40,7 @@ from torch.distributions import Dirichlet, kl_divergence
 
 from ..constants import CATEGORIES, CATEGORY_INDEX, ROOM_TYPES
 from ..errors import InputError
-from ..io import atomic_dir, atomic_write_json
+from ..io import atomic_dir, atomic_write_json, expect_path
 
 #: Released-code constants (``object_distribution.py``): update coefficient, novelty threshold,
 #: memory length, decay of kappa when nothing new is seen.
@@ -119,8 +119,7 @@ def load_priors(path: str | Path) -> CooccurrencePriors:
     """Read a folder written by :func:`save_priors` (``np.load(allow_pickle=False)``)."""
     path = Path(path)
     file = path / PRIOR_FILE
-    if not file.is_file():
-        raise InputError(file, PRIOR_FILE, "a co-occurrence prior array", "missing")
+    expect_path(file, PRIOR_FILE, "file", "a co-occurrence prior array")
     alpha = np.load(file, allow_pickle=False)
     c = len(CATEGORIES)
     if alpha.shape != (len(ROOM_TYPES), c, c) or alpha.dtype != np.float32:

@@ -12,10 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
-
 from ..errors import InputError
-from ..io import atomic_torch_save, atomic_write_json
+from ..io import atomic_torch_save, atomic_write_json, torch_load
 
 STAMP_SUFFIX = ".stamp.json"
 RESUME_SUFFIX = ".resume"
@@ -36,14 +34,11 @@ def save_weights(path: str | Path, state_dict: dict, meta: dict, extra: dict | N
 
 def load_weights(path: str | Path) -> tuple[dict, dict]:
     """``(state_dict, meta)`` of a weights file; a missing or unreadable file is an InputError."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "weights", "a weights file (run `akgvp pretrain ...`)", "missing")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-        return obj["state_dict"], dict(obj.get("akgvp_pretrain") or {})
-    except Exception as e:  # corrupt, truncated or foreign file
-        raise InputError(path, "weights", "a torch weights file written by `akgvp pretrain`", f"{type(e).__name__}: {e}"[:200]) from None
+    what = "a torch weights file written by `akgvp pretrain` (run `akgvp pretrain ...`)"
+    obj = torch_load(path, "weights", what)
+    if not isinstance(obj, dict) or not isinstance(obj.get("state_dict"), dict):
+        raise InputError(path, "state_dict", what, type(obj).__name__ if not isinstance(obj, dict) else sorted(obj)[:5])
+    return obj["state_dict"], dict(obj.get("akgvp_pretrain") or {})
 
 
 def save_resume(path: str | Path, state: dict) -> None:
@@ -55,11 +50,7 @@ def load_resume(path: str | Path) -> dict | None:
     file = Path(str(path) + RESUME_SUFFIX)
     if not file.is_file():
         return None
-    try:
-        return torch.load(file, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise InputError(file, "resume state", "a training state written by `akgvp pretrain` (delete it to restart)",
-                         f"{type(e).__name__}: {e}"[:200]) from None
+    return torch_load(file, "resume state", "a training state written by `akgvp pretrain` (delete it to restart)")
 
 
 def describe_stamp(stamp: str) -> str:

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..fields import Positive, PositiveFloat, Seed, arg
+
 #: Steps and batch of each pre-training per profile (tiny: the tests, seconds).
 STEPS = {"tiny": {"clip": 12, "imagenet": 12, "detector": 12},
          "demo": {"clip": 300, "imagenet": 150, "detector": 800}}
@@ -23,8 +25,8 @@ def register(sub) -> None:
     csub = c.add_subparsers(dest="corpus_command", metavar="CORPUS_COMMAND", required=True)
     b = csub.add_parser("build", help="render and label the corpus scenes (resumable)")
     _world_args(b)
-    b.add_argument("--per-type", type=int, default=None, help="corpus scenes per room type (default: the profile's)")
-    b.add_argument("--seed", type=int, default=0, help="world seed (the navigation world's)")
+    b.add_argument("--per-type", type=arg(Positive), default=None, help="corpus scenes per room type (default: the profile's)")
+    b.add_argument("--seed", type=arg(Seed), default=0, help="world seed (the navigation world's)")
     b.set_defaults(func=cmd_corpus)
 
     p = sub.add_parser("pretrain", help="pre-train an encoder or the detector on the corpus (in-world weights)")
@@ -34,12 +36,12 @@ def register(sub) -> None:
                        ("detector", "the navigators' detector: per-category confidence of 'visible within 1.5 m'")):
         q = psub.add_parser(kind, help=text)
         _world_args(q)
-        q.add_argument("--steps", type=int, default=None, help="optimisation steps (default: the profile's)")
-        q.add_argument("--batch", type=int, default=None, help="frames per step (default: the profile's)")
-        q.add_argument("--lr", type=float, default=LR[kind], help=f"AdamW learning rate (default {LR[kind]:g})")
-        q.add_argument("--seed", type=int, default=0, help="batch-order seed")
+        q.add_argument("--steps", type=arg(Positive), default=None, help="optimisation steps (default: the profile's)")
+        q.add_argument("--batch", type=arg(Positive), default=None, help="frames per step (default: the profile's)")
+        q.add_argument("--lr", type=arg(PositiveFloat), default=LR[kind], help=f"AdamW learning rate (default {LR[kind]:g})")
+        q.add_argument("--seed", type=arg(Seed), default=0, help="batch-order seed")
         q.add_argument("--out", default=None, help=f"weights file (default <data>/<world>/<profile>/pretrained/{WEIGHT_NAMES[kind]}[-tiny].pt)")
-        q.add_argument("--threads", type=int, default=None, help="torch threads (default: a start-up probe of 1 vs all cores)")
+        q.add_argument("--threads", type=arg(Positive), default=None, help="torch threads (default: a start-up probe of 1 vs all cores)")
         q.add_argument("--device", default="auto", help="auto (cuda if present, else cpu) | cpu | cuda[:N]")
         q.set_defaults(func=cmd_pretrain, kind=kind)
     r = psub.add_parser("report", help="reports/<profile>/perception.md|json: probes, CLIP retrieval and the detector on the test scenes")

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..constants import CATEGORIES, CATEGORY_INDEX, ROOM_OFFSET, ROOM_TYPES, VIEWS_PER_POSITION
 from ..errors import InputError
+from ..io import expect_path
 
 #: Corpus scenes per room type at each profile (navigation: 10 / 12 / 30 per type).
 SCENES_PER_TYPE = {"tiny": 2, "demo": 10, "paper-size": 30, "paper": 30}
@@ -209,16 +210,14 @@ def load_corpus(path: Path) -> Corpus:
     """Read a corpus folder written by :func:`build_corpus`; missing or bad files name the file."""
     path = Path(path)
     mfile = path / "manifest.json"
-    if not mfile.is_file():
-        raise InputError(mfile, "corpus", "a pre-training corpus (run `akgvp corpus build`)", "missing")
+    expect_path(mfile, "corpus", "file", "a pre-training corpus (run `akgvp corpus build`)")
     from ..io import read_json
 
     manifest = read_json(mfile, "a corpus manifest")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in (*ARRAYS, "scene")}
     for i, name in enumerate(manifest.get("scenes", [])):
         spath = path / "scenes" / f"{name}.npz"
-        if not spath.is_file():
-            raise InputError(spath, "corpus scene", "a built corpus scene (rerun `akgvp corpus build`)", "missing")
+        expect_path(spath, "corpus scene", "file", "a built corpus scene (rerun `akgvp corpus build`)")
         _, arrays = _read_scene(spath)
         for k in ARRAYS:
             parts[k].append(arrays[k])

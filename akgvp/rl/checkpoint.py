@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..errors import InputError
-from ..io import atomic_torch_save, file_sha256
+from ..io import atomic_torch_save, expect_path, file_sha256, torch_load
 
 FORMAT = "akgvp-checkpoint"
 VERSION = 1
@@ -59,12 +59,7 @@ def save_checkpoint(path: str | Path, *, model: torch.nn.Module, optimizer: torc
 def load_checkpoint(path: str | Path) -> dict:
     """Read a checkpoint written by :func:`save_checkpoint` (weights only)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "checkpoint", "a checkpoint file (train first)", "missing")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # a corrupt or foreign file
-        raise InputError(path, "checkpoint", "a torch checkpoint readable with weights_only=True", type(e).__name__) from None
+    data = torch_load(path, "checkpoint", "a checkpoint written by `akgvp train` (train first)")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InputError(path, "format", FORMAT, data.get("format") if isinstance(data, dict) else type(data).__name__)
     return data
@@ -101,6 +96,8 @@ def resolve_checkpoint(path: str | Path) -> Path:
     path = Path(path)
     if path.is_file():
         return path
+    if path.is_dir():
+        expect_path(path, "checkpoint", "file", "a checkpoint file (best | last | the path of a .pt file)")
     ptr = pointer_path(path)
     if not ptr.is_file():
         raise InputError(path, "checkpoint", f"a checkpoint file or its MLflow pointer {ptr.name} (train first)", "missing")

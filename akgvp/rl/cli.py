@@ -3,43 +3,37 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
-import yaml
 from pydantic import ValidationError
 
-from ..errors import InputError
+from ..errors import InputError, from_validation
+from ..fields import Seed, arg
+from ..io import expect_path, read_yaml
 from .config import RunConfig
 
 
 def load_run_config(path: str | Path) -> RunConfig:
-    """Read a RunConfig YAML (``yaml.safe_load``); errors name the file and the field."""
+    """Read a RunConfig YAML (safe loader, a key given twice refused); errors name the file and the field."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(path, "config", "a RunConfig YAML file", "missing")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise InputError(path, f"line {mark.line + 1}" if mark else "yaml", "valid YAML", str(getattr(e, "problem", e))) from None
+    data = read_yaml(path, "a RunConfig YAML file")
     if not isinstance(data, dict):
-        raise InputError(path, "config", "a mapping of RunConfig fields", type(data).__name__)
+        raise InputError(path, "(top level)", "a mapping of RunConfig fields", type(data).__name__)
     try:
         return RunConfig.model_validate(data)
     except ValidationError as e:
-        err = e.errors()[0]
-        field = ".".join(str(x) for x in err["loc"]) or "config"
-        raise InputError(path, field, err["msg"], err.get("input")) from None
+        raise from_validation(path, e, model=RunConfig) from None
 
 
 def _train(args) -> int:
     from .train import train
 
     cfg = load_run_config(args.config)
-    run_dir = Path(args.run_dir)
+    run_dir = expect_path(args.run_dir, "--run-dir", "out-dir", "a run folder (checkpoints, curves)")
     if not args.resume and (run_dir / "checkpoints" / "last.pt").is_file():
-        raise InputError(run_dir, "run-dir", "an empty run folder (or --resume to continue it)", "a folder with checkpoints")
+        raise InputError(run_dir, "--run-dir", "an empty run folder (or --resume to continue it)", "a folder with checkpoints")
     result = train(cfg, run_dir, log=_printer(args.quiet), resume=args.resume)
     print(f"trained {result.steps} steps; best checkpoint {result.best_checkpoint}")
     return 0
@@ -66,23 +60,22 @@ def _checkpoint(run_dir: Path, which: str) -> Path:
 def _evaluate(args) -> int:
     from .evaluate import evaluate
 
-    run_dir = Path(args.run_dir)
-    cfg_path = run_dir / "config.json"
-    if not cfg_path.is_file():
-        raise InputError(cfg_path, "config", "the config.json of a trained run", "missing")
+    run_dir = expect_path(args.run_dir, "--run-dir", "dir", "a trained run folder (`akgvp train --run-dir`)")
+    cfg_path = expect_path(run_dir / "config.json", "config", "file", "the config.json of a trained run")
     try:
         cfg = RunConfig.model_validate_json(cfg_path.read_text())
     except ValidationError as e:
-        raise InputError(cfg_path, ".".join(map(str, e.errors()[0]["loc"])), e.errors()[0]["msg"]) from None
+        raise from_validation(cfg_path, e, model=RunConfig) from None
     update = {k: v for k, v in {"episodes": args.episodes, "readings": _readings(args.readings)}.items() if v is not None}
     cfg = cfg.model_copy(update={"eval": cfg.eval.model_copy(update=update)})
     if args.seed is not None:
         cfg = cfg.model_copy(update={"seed": args.seed})
     out = Path(args.out) if args.out else run_dir / "eval" / f"{cfg.eval.episodes}-{args.checkpoint if args.checkpoint in ('best', 'last') else 'custom'}"
+    expect_path(out, "--out" if args.out else "--run-dir", "out-dir", "a folder to write the evaluation into")
     record = _record_indices(args.record)
     result = evaluate(_checkpoint(run_dir, args.checkpoint), cfg, out, record=record)
     print(f"evaluate: {result.threads}", file=sys.stderr)
-    print(json.dumps({k: round(v, 4) for k, v in result.metrics.items()}))
+    print(json.dumps({k: round(v, 4) if math.isfinite(v) else None for k, v in result.metrics.items()}))
     print(f"per-episode CSV: {result.csv}")
     if len(result.tde_scale):
         from .tde import describe
@@ -134,7 +127,7 @@ def register(subparsers) -> None:
     e.add_argument("--checkpoint", default="best", help="best | last | PATH (default best-on-val)")
     e.add_argument("--episodes", choices=("test", "val", "zeroshot-test", "val-seen"), default=None, help="episode list (default: the run's eval.episodes)")
     e.add_argument("--readings", default=None, help="comma-separated readings of the policy, the first primary: sampled,argmax (default: the run's eval.readings)")
-    e.add_argument("--seed", type=int, default=None, help="evaluation seed (default: the run's seed)")
+    e.add_argument("--seed", type=arg(Seed), default=None, help="evaluation seed (default: the run's seed)")
     e.add_argument("--record", default=None, help="comma-separated episode indices to record to <out>/episodes.rrd (Rerun)")
     e.add_argument("--out", default=None, help="output folder (default RUN/eval/<episodes>-<checkpoint>)")
     e.set_defaults(func=_evaluate)

@@ -13,6 +13,7 @@ from typing import Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..envs.config import RewardConfig
+from ..fields import Float, Positive, PositiveFloat, Seed
 
 #: What stands where the papers ran a detector (see ``RunConfig.detector``).
 Detector = Literal["oracle", "none", "learned"]
@@ -23,6 +24,12 @@ READINGS: tuple[str, ...] = get_args(Reading)
 #: Encoder architecture scales (see ``EncoderConfig.scale``).
 EncoderScale = Literal["auto", "full", "tiny"]
 ENCODER_SCALES: tuple[str, ...] = get_args(EncoderScale)
+
+
+#: RunConfig fields that say where a run's data lies or which device computes it, not what the
+#: run is; ``detector_weights`` names a file whose content is identified instead
+#: (:func:`akgvp.provenance.data_identity`). Left out of :meth:`RunConfig.identity`.
+NOT_IDENTITY: dict = {"data_root": True, "detector_weights": True, "train": {"device"}}
 
 
 class _Model(BaseModel):
@@ -54,22 +61,22 @@ class NavigatorConfig(_Model):
 class TrainConfig(_Model):
     """A3C training (paper IV-A; released code's values where the paper is silent)."""
 
-    total_steps: int = Field(200_000, ge=1, description="Budget in environment steps, summed over workers.")
-    workers: int = Field(2, ge=1, description="Asynchronous A3C workers (processes).")
-    envs_per_worker: int = Field(16, ge=1, description="Episodes each worker steps at once with the vectorized env.")
-    rollout: int = Field(30, ge=1, description="n-step rollout length per update (released code: num_steps 50 >= episode length).")
-    max_episode_steps: int = Field(30, ge=1, description="Episode length limit in training.")
-    lr: float = Field(1e-4, gt=0, description="Shared Adam learning rate.")
-    gamma: float = Field(0.99, description="Discount.")
-    gae_tau: float = Field(1.0, description="GAE lambda (released code: tau 1.0).")
-    entropy_coef: float = Field(0.01, description="Entropy bonus coefficient.")
-    value_coef: float = Field(0.5, description="Value-loss coefficient.")
-    grad_clip: float = Field(100.0, description="Gradient-norm clip.")
-    val_every: int = Field(50_000, ge=1, description="Validate on the val episodes every this many steps.")
-    checkpoint_every: int = Field(25_000, ge=1, description="Write an atomic checkpoint every this many steps.")
+    total_steps: Positive = Field(200_000, description="Budget in environment steps, summed over workers.")
+    workers: Positive = Field(2, description="Asynchronous A3C workers (processes).")
+    envs_per_worker: Positive = Field(16, description="Episodes each worker steps at once with the vectorized env.")
+    rollout: Positive = Field(30, description="n-step rollout length per update (released code: num_steps 50 >= episode length).")
+    max_episode_steps: Positive = Field(30, description="Episode length limit in training.")
+    lr: PositiveFloat = Field(1e-4, description="Shared Adam learning rate.")
+    gamma: Float = Field(0.99, description="Discount.")
+    gae_tau: Float = Field(1.0, description="GAE lambda (released code: tau 1.0).")
+    entropy_coef: Float = Field(0.01, description="Entropy bonus coefficient.")
+    value_coef: Float = Field(0.5, description="Value-loss coefficient.")
+    grad_clip: Float = Field(100.0, description="Gradient-norm clip.")
+    val_every: Positive = Field(50_000, description="Validate on the val episodes every this many steps.")
+    checkpoint_every: Positive = Field(25_000, description="Write an atomic checkpoint every this many steps.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward/backward on CPU.")
     device: str = Field("auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$", description="Where the navigator, its rollouts, the loss and the optimiser run (train, validation, evaluation): auto (cuda if torch sees a GPU, else cpu) | cpu | cuda[:N]. The environment always runs on the CPU. Not part of a run's identity: a run resumes on another device.")
-    threads: int = Field(1, ge=1, description="torch intra-op threads per worker (and for validation/evaluation); 1 avoids OpenMP spin contention when workers share cores.")
+    threads: Positive = Field(1, description="torch intra-op threads per worker (and for validation/evaluation); 1 avoids OpenMP spin contention when workers share cores.")
     zero_shot: bool = Field(False, description="Remove the 6 held-out categories from every training-time input: targets, graphs, detector reports, view features, priors, and model selection (val-seen) (Table II).")
     rewards: RewardConfig = Field(default_factory=RewardConfig, description="Reward settings.")
 
@@ -78,10 +85,10 @@ class EvalConfig(_Model):
     """Evaluation on the fixed episode lists."""
 
     episodes: Literal["test", "val", "zeroshot-test", "val-seen"] = Field("test", description="Which fixed episode list (val-seen: val episodes of the 16 seen categories, the zero-shot family's model selection).")
-    max_steps: int = Field(100, ge=1, description="Episode limit at evaluation.")
-    max_steps_living_room: int = Field(200, ge=1, description="Episode limit in living rooms.")
+    max_steps: Positive = Field(100, description="Episode limit at evaluation.")
+    max_steps_living_room: Positive = Field(200, description="Episode limit in living rooms.")
     readings: tuple[Reading, ...] = Field(("sampled", "argmax"), min_length=1, description="How actions are read from the policy at test time, each a full evaluation of the list: 'sampled' (multinomial, as the released code trains, and as a random walker must act) and 'argmax' (as the released code validates and tests: agents/agent.py action(training=False)). The first is the primary reading (metrics SR, SPL, ...; episodes.csv); the others add metrics with the suffix _<reading> (SR_argmax, ...) and episodes-<reading>.csv. Validation (checkpoint selection) uses the primary reading. Navigators that only sample (Random, the walker) skip argmax.")
-    batch: int = Field(64, ge=1, description="Episodes stepped at once.")
+    batch: Positive = Field(64, description="Episodes stepped at once.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward at evaluation (faster on AMX CPUs; numbers differ slightly from fp32).")
     proximity_success: bool = Field(False, description="Also report the paper's second success reading (IV-B, 'successful without discrimination' within 1.5 m of the goal when the episode ends): metrics SR_prox, SPL_prox, SR_L5_prox, SPL_L5_prox.")
 
@@ -105,7 +112,7 @@ class RunConfig(_Model):
     eval: EvalConfig = Field(default_factory=EvalConfig, description="Evaluation.")
     detector: Detector = Field("oracle", description="What the detector reports (the papers ran Faster R-CNN / DETR): Obs.visible, read by the detection rows of Baseline/HOZ/L-sTDE/AKGVP-released and by every Done gate, and the current view's eq.-1 feature of AKGVP-Base/CI. 'oracle' = the world's ground-truth visibility (far stronger than a real detector); 'none' = nothing, so every navigator sees only the encoder's features, the target and the previous action; 'learned' = the detector pre-trained on the in-world corpus (`akgvp pretrain detector`, file: detector_weights) at its thresholds. EmbCLIP and Random never read it.")
     detector_weights: str | None = Field(None, description="Weights file of the learned detector (detector: learned); default <data>/<world>/<profile>/pretrained/detector.pt.")
-    seed: int = Field(0, ge=0, le=2**32 - 1, strict=True, description="Seed of everything in this run (an integer 0 ... 2**32 - 1, as numpy takes it).")
+    seed: Seed = Field(0, description="Seed of everything in this run (an integer 0 ... 2**32 - 1, as numpy takes it).")
 
     @model_validator(mode="after")
     def _released_rewards(self) -> RunConfig:
@@ -118,3 +125,39 @@ class RunConfig(_Model):
         if cls is not None:
             self.train.rewards = self.train.rewards.resolved(cls.released_reward)
         return self
+
+    @field_validator("profile")
+    @classmethod
+    def _known_profile(cls, v: str) -> str:
+        from ..profiles import PROFILES
+
+        if v not in PROFILES:
+            raise ValueError(f"one of {sorted(PROFILES)}")
+        return v
+
+    def identity(self) -> dict:
+        """The run as its identity (canonical JSON-able dict): this config resolved — every
+        default written out, the navigator's options through its own Options model,
+        ``encoder.scale: auto`` as the profile's scale — without :data:`NOT_IDENTITY`. Two
+        spellings of one run (``use_img: true`` written out or not, ``scale: auto`` or ``tiny`` on
+        the tiny profile) give equal identities; :func:`akgvp.spec.digest` hashes it."""
+        out = self.model_dump(mode="json", exclude=NOT_IDENTITY)
+        out["encoder"]["scale"] = self.encoder.resolved_scale(self.profile)
+        out["navigator"]["options"] = resolved_options(self.navigator)
+        return out
+
+
+def resolved_options(nav: NavigatorConfig) -> dict:
+    """``nav.options`` with every default of the navigator's Options model filled in; the options
+    as given when the navigator is unknown or they do not validate (the run reports that itself)."""
+    from pydantic import ValidationError
+
+    from ..policy.base import navigator_class
+
+    cls = navigator_class(nav.name)
+    if cls is None:
+        return dict(nav.options)
+    try:
+        return cls.Options.model_validate(nav.options).model_dump(mode="json")
+    except ValidationError:
+        return dict(nav.options)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -232,6 +233,19 @@ def write_csv(path: Path, rows: list[dict]) -> Path:
     return path
 
 
+def _check_indices(cfg: RunConfig, n: int, indices: list[int] | None, field: str) -> None:
+    """Every index of ``indices`` is one of the ``n`` episodes of the run's list (checked before
+    anything runs or is written)."""
+    bad = sorted(i for i in indices or [] if not 0 <= i < n)
+    if bad:
+        from ..envs.episodes import SPLIT_FILES
+        from ..errors import InputError
+        from .context import run_paths
+
+        raise InputError(run_paths(cfg).episodes / SPLIT_FILES[cfg.eval.episodes], field,
+                         f"episode indices in [0, {n}) of this list", bad)
+
+
 def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] | None = None,
              threads: int | None = None, only: list[int] | None = None) -> EvalResult:
     """Evaluate ``checkpoint`` on ``cfg.eval.episodes`` in each of ``cfg.eval.readings`` (module
@@ -244,10 +258,12 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     from .context import open_episodes, open_training
 
     ckpt = load_checkpoint(checkpoint)
+    episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
+    _check_indices(cfg, len(episodes), record, "--record")
+    _check_indices(cfg, len(episodes), only, "episodes")
     model = open_training(cfg).make_navigator()
     load_model_state(model, ckpt, checkpoint, cfg.navigator.name)
     model.to(resolve_device(cfg.train.device))
-    episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     ids = None
     if only is not None:
         ids = sorted(set(only))
@@ -273,7 +289,8 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     if len(scale):
         metrics.update(summarize_tde(scale))
         artifacts += write_tde(out_dir, scale, f"{cfg.navigator.name} on {cfg.eval.episodes}: per-step TDE scale")
-    atomic_write_json(out_dir / "metrics.json", {"metrics": metrics, "checkpoint": str(checkpoint),
+    finite = {k: (v if math.isfinite(v) else None) for k, v in metrics.items()}  # standard JSON: no NaN / Infinity
+    atomic_write_json(out_dir / "metrics.json", {"metrics": finite, "checkpoint": str(checkpoint),
                                                  "episodes": cfg.eval.episodes, "seed": cfg.seed,
                                                  "readings": list(readings),
                                                  "steps": int(ckpt["counters"].get("steps", 0))})

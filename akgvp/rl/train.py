@@ -135,10 +135,9 @@ def _check_resume_config(run_dir: Path, cfg: RunConfig) -> None:
     path = run_dir / "config.json"
     if not path.is_file():
         return
-    old = RunConfig.model_validate_json(path.read_text())
-    old = old.model_copy(update={"train": old.train.model_copy(update={"device": cfg.train.device})})
-    if old != cfg:
-        diff = sorted(k for k in cfg.model_dump() if cfg.model_dump()[k] != old.model_dump()[k])
+    old, new = RunConfig.model_validate_json(path.read_text()).identity(), cfg.identity()
+    if old != new:  # the run identity's rule: the device or the data root may change, the run may not
+        diff = sorted(k for k in new if new[k] != old.get(k))
         raise InputError(path, ",".join(diff), "the configuration of the run being resumed (use a new --run-dir)", "a different config")
 
 

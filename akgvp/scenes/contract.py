@@ -24,7 +24,7 @@ from ..constants import (
     VIEWS_PER_POSITION,
 )
 from ..errors import InputError
-from ..io import atomic_dir, atomic_write_json, read_json
+from ..io import atomic_dir, atomic_write_json, expect_path, read_json
 from .grid import split_state, state_key
 
 FORMAT = "akgvp-scene"
@@ -258,8 +258,7 @@ def _load_arrays(path: Path, spec: dict, verify: bool) -> dict[str, np.ndarray]:
         if entry["dtype"] != dtype:
             raise InputError(file, f"arrays.{name}.dtype", dtype, entry["dtype"])
         afile = path / entry["file"]
-        if not afile.is_file():
-            raise InputError(afile, name, "the array file named in scene.json", "missing")
+        expect_path(afile, name, "file", "the array file named in scene.json")
         try:
             a = np.load(afile, mmap_mode="r", allow_pickle=False)
         except (ValueError, OSError) as e:

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..constants import ROOM_TYPES
 from ..errors import InputError
-from .contract import Scene, load_scene
+from .contract import META_FILE, Scene, load_scene
 
 _CACHE: dict[tuple[str, str], Scene] = {}
 
@@ -43,7 +43,12 @@ class World:
         missing = [n for n in names if not (scenes_dir / n).is_dir()]
         if missing:
             raise InputError(scenes_dir, "scenes", f"scene folders {missing} (run `akgvp scenes build`)", "missing")
-        return cls([open_scene(scenes_dir / n) for n in names])
+        scenes = [open_scene(scenes_dir / n) for n in names]
+        for n, s in zip(names, scenes, strict=True):
+            if s.name != n:  # a renamed folder: everything downstream keys scenes by name
+                raise InputError(s.path / META_FILE, "name", f"{n!r}, the name of its folder (rename the folder back, or "
+                                 "re-import the scene under its new name)", s.name)
+        return cls(scenes)
 
     @cached_property
     def names(self) -> list[str]:

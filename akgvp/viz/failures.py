@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..constants import ACTIONS, DONE
 from ..envs.trace import EpisodeTrace
+from ..fields import Int
 from ..scenes.grid import split_state
 
 MOVE_AHEAD = ACTIONS.index("MoveAhead")
@@ -21,8 +22,8 @@ class FailureRules(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    spin_rotations: int = Field(8, ge=2, description="Consecutive rotations in place that count as spinning (8 x 45 deg = one full turn).")
-    stuck_failed_moves: int = Field(3, ge=1, description="Failed MoveAhead actions (state unchanged) in a row, ignoring look actions, that count as stuck.")
+    spin_rotations: Int = Field(8, ge=2, description="Consecutive rotations in place that count as spinning (8 x 45 deg = one full turn).")
+    stuck_failed_moves: Int = Field(3, ge=1, description="Failed MoveAhead actions (state unchanged) in a row, ignoring look actions, that count as stuck.")
 
 
 @dataclass(frozen=True)

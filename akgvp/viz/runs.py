@@ -9,17 +9,16 @@ and the zones of the knowledge graph the navigator uses.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from pydantic import ValidationError
 
 from ..constants import CATEGORIES
 from ..envs.trace import EpisodeTrace
-from ..errors import InputError
+from ..errors import InputError, from_validation
+from ..io import read_json, read_yaml
 from ..rl.checkpoint import pointer_path, resolve_checkpoint
 from ..rl.config import RunConfig
 from ..scenes.contract import Scene
@@ -43,17 +42,13 @@ class Run:
 
 
 def _read_config(file: Path) -> RunConfig:
-    try:
-        data = json.loads(file.read_text()) if file.suffix == ".json" else yaml.safe_load(file.read_text())
-    except (json.JSONDecodeError, yaml.YAMLError) as e:
-        raise InputError(file, "(file)", "a readable run config (YAML or JSON)", str(e).splitlines()[0]) from None
+    data = read_json(file, "a run config (JSON)") if file.suffix == ".json" else read_yaml(file, "a run config (YAML)")
     if isinstance(data, dict) and isinstance(data.get("config"), dict):
         data = data["config"]
     try:
         return RunConfig.model_validate(data)
     except ValidationError as e:
-        err = e.errors()[0]
-        raise InputError(file, ".".join(map(str, err["loc"])) or "config", err["msg"]) from None
+        raise from_validation(file, e, model=RunConfig) from None
 
 
 def _find_checkpoint(run_dir: Path) -> Path:

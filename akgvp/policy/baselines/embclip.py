@@ -7,6 +7,7 @@ import torch
 from pydantic import Field
 from torch import Tensor, nn
 
+from ...fields import Int
 from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import RELEASED_REWARD
 
@@ -14,10 +15,10 @@ from ..common import RELEASED_REWARD
 class EmbCLIPOptions(NavigatorOptions):
     """AllenAct ``ResnetTensorGoalEncoder`` / ``ResnetTensorNavActorCritic`` sizes."""
 
-    compressor: tuple[int, int] = Field((128, 32), description="Channels of the two 1x1 convs compressing the image map (AllenAct resnet_compressor_hidden_out_dims).")
-    goal_dims: int = Field(32, ge=1, description="Width of the learned goal embedding (AllenAct class_dims).")
-    combiner: tuple[int, int] = Field((128, 32), description="Channels of the two 1x1 convs of the target-observation combiner (AllenAct combiner_hidden_out_dims).")
-    hidden: int = Field(512, ge=1, description="GRU hidden size (AllenAct hidden_size).")
+    compressor: tuple[Int, Int] = Field((128, 32), description="Channels of the two 1x1 convs compressing the image map (AllenAct resnet_compressor_hidden_out_dims).")
+    goal_dims: Int = Field(32, ge=1, description="Width of the learned goal embedding (AllenAct class_dims).")
+    combiner: tuple[Int, Int] = Field((128, 32), description="Channels of the two 1x1 convs of the target-observation combiner (AllenAct combiner_hidden_out_dims).")
+    hidden: Int = Field(512, ge=1, description="GRU hidden size (AllenAct hidden_size).")
 
 
 @register_navigator

@@ -11,6 +11,7 @@ from pydantic import Field
 from torch import Tensor, nn
 
 from ...constants import ROOM_TYPES
+from ...fields import Float, Int
 from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import (
     ACT_EMBED,
@@ -34,12 +35,12 @@ HL_PREFIX = "hl."
 class HOZOptions(NavigatorOptions):
     """HOZ's settings (``sx-zhang/HOZ`` ``models/hoz.py``; graph sizes from DESIGN.md)."""
 
-    hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
-    lstm_layers: int = Field(2, ge=1, description="LSTM layers (released: 2).")
-    dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
-    lambda_init: float = Field(0.005, description="Initial adaptation rate lambda (released fuse_scale 0.005).")
-    zones: int = Field(8, ge=2, description="Zones per room when the graph is built from the world context (HOZ: 8).")
-    epsilon: float = Field(0.5, gt=0, description="Eq.-3 adjacency distance (m) when built from the world context.")
+    hidden: Int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
+    lstm_layers: Int = Field(2, ge=1, description="LSTM layers (released: 2).")
+    dropout: Float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+    lambda_init: Float = Field(0.005, description="Initial adaptation rate lambda (released fuse_scale 0.005).")
+    zones: Int = Field(8, ge=2, description="Zones per room when the graph is built from the world context (HOZ: 8).")
+    epsilon: Float = Field(0.5, gt=0, description="Eq.-3 adjacency distance (m) when built from the world context.")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
     hard_done_mask: bool = Field(False, description="Departure from the released gate (off in the paper-size profile): Done's logit is -30 instead of 0 while the detector does not report the target.")
     prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")

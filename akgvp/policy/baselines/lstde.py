@@ -9,6 +9,7 @@ import torch
 from pydantic import Field
 from torch import Tensor, nn
 
+from ...fields import Float, Int
 from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import (
     ACT_EMBED,
@@ -44,16 +45,16 @@ PRIOR_KEYS = ("prior_alpha", "prior_memory", "prior_kappa")
 class LSTDEOptions(NavigatorOptions):
     """L-sTDE's settings (released ``utils/command_parser.py`` and README)."""
 
-    hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
-    lstm_layers: int = Field(2, ge=1, description="LSTM layers (released: 2).")
-    dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+    hidden: Int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
+    lstm_layers: Int = Field(2, ge=1, description="LSTM layers (released: 2).")
+    dropout: Float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
     tde: bool = Field(True, description="Total direct effect at evaluation (README --TDE_self True); False = the layout model alone.")
     counterfactual: Literal["zeros", "ones", "random"] = Field("zeros", description="Counterfactual image and indicator maps (README --TDE_mode zero).")
-    tau: float = Field(0.5, description="tau of s = clamp(kappa - tau, -0.001, 0.8) (README --TDE_threshold 0.5; parser default 2.0).")
-    train_zero_p: float = Field(0.5, ge=0, le=1, description="Training-time probability of zeroing the image and indicator maps (released rand_zero).")
-    fixed_scale: float | None = Field(None, description="Use this s instead of the kappa-derived one (tests, ablations).")
-    update_scale: float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view (released update_co 5.0).")
-    memory: int = Field(MEMORY, ge=1, description="Views remembered for novelty (released stack_length 20; 1 reproduces its slot-0 overwrite).")
+    tau: Float = Field(0.5, description="tau of s = clamp(kappa - tau, -0.001, 0.8) (README --TDE_threshold 0.5; parser default 2.0).")
+    train_zero_p: Float = Field(0.5, ge=0, le=1, description="Training-time probability of zeroing the image and indicator maps (released rand_zero).")
+    fixed_scale: Float | None = Field(None, description="Use this s instead of the kappa-derived one (tests, ablations).")
+    update_scale: Float = Field(UPDATE_SCALE, gt=0, description="Dirichlet update coefficient on a new view (released update_co 5.0).")
+    memory: Int = Field(MEMORY, ge=1, description="Views remembered for novelty (released stack_length 20; 1 reproduces its slot-0 overwrite).")
     done_gate: bool = Field(True, description="Multiply Done's logit by 0.58 x target-visible (released action_at).")
     hard_done_mask: bool = Field(False, description="Departure from the released gate (off in the paper-size profile): Done's logit is -30 instead of 0 while the detector does not report the target.")
     prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")

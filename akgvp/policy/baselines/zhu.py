@@ -8,6 +8,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
+from ...fields import Float, Int
 from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import (
     ACT_EMBED,
@@ -28,9 +29,9 @@ from .detection import RowMaps, detection_rows
 class BaselineOptions(NavigatorOptions):
     """Sizes of the released ``BaseModel``."""
 
-    hidden: int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
-    lstm_layers: int = Field(2, ge=1, description="LSTM layers (released: 2).")
-    dropout: float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
+    hidden: Int = Field(HIDDEN, ge=1, description="LSTM hidden size (released: 512).")
+    lstm_layers: Int = Field(2, ge=1, description="LSTM layers (released: 2).")
+    dropout: Float = Field(DROPOUT, ge=0, lt=1, description="Dropout on the image map and fused map (released: 0.25).")
     prev_action: ActionInput = Field("probs", description="What f_act reads: 'probs', the previous step's action probabilities (released agents' last_action_probs, here detached), or 'one-hot' of the previous action.")
 
 

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 
 from ...errors import InputError
+from ...fields import PositiveFloat, arg
+from ...io import expect_path
 from ...paths import world_paths
 from ...profiles import get_profile
 from ...progress import track
@@ -32,7 +34,7 @@ def register(scene_sub) -> None:
     p.add_argument("--incomplete", choices=["reject", "drop"], default="reject",
                    help="grid points lacking some of their 16 views: reject (default) or drop them")
     p.add_argument("--room-type", default=None, help="room type for folders not named FloorPlanN")
-    p.add_argument("--grid-size", type=float, default=None, help="grid step in metres (default: inferred)")
+    p.add_argument("--grid-size", type=arg(PositiveFloat), default=None, help="grid step in metres (default: inferred)")
     p.add_argument("--force", action="store_true", help="re-import scenes already imported")
     p.add_argument("--features", default=None, metavar="FILE",
                    help="also reuse this per-state feature hdf5 of each folder (e.g. clip_featuremap.hdf5) "
@@ -57,8 +59,7 @@ def register(scene_sub) -> None:
 
 def scene_folders(path: Path) -> dict[str, Path]:
     """name -> folder of every scene folder at or directly under ``path`` (those with graph.json)."""
-    if not path.is_dir():
-        raise InputError(path, "path", "a Scene_Data folder or a scene folder", "missing")
+    expect_path(path, "path", "dir", "a Scene_Data folder or a scene folder")
     if (path / GRAPH_FILE).is_file():
         return {path.name.removesuffix("_physics"): path}
     found = {d.name.removesuffix("_physics"): d for d in sorted(path.iterdir()) if (d / GRAPH_FILE).is_file()}

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import InputError
+from ...io import expect_path
 from ..contract import Scene
 from .format import parse_state, read_hdf5
 
@@ -30,8 +31,7 @@ def read_savn_features(folder: str | Path, scene: Scene, file_name: str = FEATUR
     scene must have one, all of the same shape (``shape`` if given; None accepts any (C, h, w)).
     """
     file = Path(folder) / file_name
-    if not file.is_file():
-        raise InputError(file, file_name, "an hdf5 file of one feature map per state key", "missing")
+    expect_path(file, file_name, "file", "an hdf5 file of one feature map per state key")
     with read_hdf5(file, "an hdf5 file of one feature map per state key") as f:
         raw = {parse_state(k, file, k): k for k in f}
         out = None
@@ -45,9 +45,14 @@ def read_savn_features(folder: str | Path, scene: Scene, file_name: str = FEATUR
             want = shape or (out.shape[1:] if out is not None else a.shape)
             if a.ndim != 3 or tuple(a.shape) != tuple(want):
                 raise InputError(file, raw[k], f"a feature map of shape (1, {', '.join(map(str, want))})", list(a.shape))
+            half = a.astype(np.float16)
+            if not np.isfinite(half).all():  # NaN / inf, or beyond float16's range: refused now, not at the next load
+                raise InputError(file, raw[k], "finite feature values within float16's range (this file cannot be reused: "
+                                 "drop --features and encode the frames with `akgvp features build` instead)",
+                                 "NaN or inf" if not np.isfinite(a).all() else f"|f| up to {np.abs(a).max():.3g}")
             if out is None:
                 out = np.empty((scene.n_states, *a.shape), dtype=np.float16)
-            out[s] = a
+            out[s] = half
     return out
 
 
@@ -67,8 +72,7 @@ def write_feature_store(world, folders: dict[str, Path], encoder, store_dir: str
     store_dir = Path(store_dir)
     for scene in world.scenes:  # every file opens before anything is written
         file = Path(folders[scene.name]) / file_name
-        if not file.is_file():
-            raise InputError(file, file_name, "an hdf5 file of one feature map per state key", "missing")
+        expect_path(file, file_name, "file", "an hdf5 file of one feature map per state key")
         with read_hdf5(file, "an hdf5 file of one feature map per state key"):
             pass
     status = {}

@@ -33,11 +33,11 @@ from ...constants import (
     HORIZONS,
     ROOM_TYPES,
     ROTATIONS,
+    is_ithor_name,
     room_type_of,
-    scene_number,
 )
 from ...errors import InputError
-from ...io import read_json
+from ...io import expect_path, read_json
 from ..contract import Scene, SceneObject
 from ..grid import HEADING_STEPS, shortest_distances, split_state, state_index, state_key
 
@@ -241,8 +241,7 @@ def read_hdf5(file: Path, what: str) -> Iterator[h5py.File]:
 def _frames(folder: Path, state_of: dict, scratch: Path | None) -> np.ndarray:
     """``(N, H, W, 3)`` uint8 frames of images.hdf5 in state order (a memory map under ``scratch``)."""
     file = folder / IMAGES_FILE
-    if not file.is_file():
-        raise InputError(file, IMAGES_FILE, "an hdf5 file of one (H, W, 3) uint8 frame per state", "missing")
+    expect_path(file, IMAGES_FILE, "file", "an hdf5 file of one (H, W, 3) uint8 frame per state")
     with read_hdf5(file, "an hdf5 file of one (H, W, 3) uint8 frame per state") as f:
         raw = {parse_state(k, file, k): k for k in f}
         order = sorted(state_of, key=state_of.get)
@@ -293,15 +292,18 @@ def _apply_sidecar(side: dict, objects: list[SceneObject], visible: list[list[in
 
 def _identity(folder: Path, side: dict | None, room_type: str | None) -> dict:
     """name, room_type, source, seed, fov and extra of the imported scene."""
-    if side is not None:
-        return {k: side[k] for k in ("name", "room_type", "source", "seed", "fov", "extra")}
     name = folder.name.removesuffix("_physics")
+    if side is not None:
+        if side.get("name") != name:  # a renamed folder keeps its old sidecar: the folder names the scene
+            raise InputError(folder / SIDECAR_FILE, "name", f"{name!r}, the name of its folder (a stale sidecar of a "
+                             f"renamed folder? delete {SIDECAR_FILE} or rename the folder back)", side.get("name"))
+        return {k: side[k] for k in ("name", "room_type", "source", "seed", "fov", "extra")}
     if room_type is None:
         if not re.fullmatch(r"FloorPlan\d+", name):
             raise InputError(folder, "room_type", f"a FloorPlanN folder name or --room-type {ROOM_TYPES}", name)
-        room_type = room_type_of(name)
-        if not 1 <= scene_number(name) <= 30:  # iTHOR has 30 rooms of each type: FloorPlan999 is no bathroom
+        if not is_ithor_name(name):  # iTHOR has 30 rooms of each type: FloorPlan0 and FloorPlan999 are none
             raise InputError(folder, "room_type", f"an iTHOR FloorPlan number (1-30, 201-230, 301-330, 401-430) or --room-type {ROOM_TYPES}", name)
+        room_type = room_type_of(name)
     if room_type not in ROOM_TYPES:
         raise InputError(folder, "room_type", f"one of {ROOM_TYPES}", room_type)
     return {"name": name, "room_type": room_type, "source": "savn", "seed": None, "fov": PUBLIC_FOV, "extra": {}}
@@ -317,8 +319,7 @@ def import_savn(path: str | Path, *, room_type: str | None = None, visible_map: 
     the point. ``scratch``: folder for a memory-mapped frame array (large scenes).
     """
     folder = Path(path)
-    if not folder.is_dir():
-        raise InputError(folder, "scene folder", "a folder with grid.json, graph.json, visible_object_map*.json, images.hdf5", "missing")
+    expect_path(folder, "scene folder", "dir", "a folder with grid.json, graph.json, visible_object_map*.json, images.hdf5")
     for flag, value in (("horizons", horizons), ("incomplete", incomplete)):
         if value not in ("reject", "drop"):
             raise InputError(None, flag, "'reject' or 'drop'", value)

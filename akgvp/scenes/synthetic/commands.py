@@ -12,7 +12,8 @@ from PIL import Image, ImageDraw
 
 from ...constants import CATEGORIES, ROTATIONS, VIEWS_PER_POSITION
 from ...errors import InputError
-from ...io import atomic_write_bytes
+from ...fields import Positive, Seed, arg
+from ...io import atomic_write_bytes, expect_path
 from ...paths import world_paths
 from ...profiles import get_profile
 from ..contract import Scene, load_scene
@@ -24,9 +25,9 @@ def register(sub) -> None:
     p = sub.add_parser("build", help="build the embedded synthetic world (resumable)")
     p.add_argument("--profile", default="demo", help="tiny | demo | paper-size")
     p.add_argument("--data-root", default=None, help="data root (default $AKGVP_DATA or ./data)")
-    p.add_argument("--seed", type=int, default=0, help="world seed")
+    p.add_argument("--seed", type=arg(Seed), default=0, help="world seed")
     p.add_argument("--scenes", nargs="+", default=None, metavar="NAME", help="only these scenes")
-    p.add_argument("--workers", type=int, default=None, help="processes (default 2 for demo/paper-size, 1 for tiny)")
+    p.add_argument("--workers", type=arg(Positive), default=None, help="processes (default 2 for demo/paper-size, 1 for tiny)")
     p.add_argument("--force", action="store_true", help="rebuild scenes that are already current")
     p.set_defaults(func=cmd_build)
 
@@ -69,8 +70,7 @@ def cmd_build(args) -> int:
 
 def _load(args) -> Scene:
     path = world_paths(args.world, get_profile(args.profile).name, args.data_root).scene(args.name)
-    if not path.is_dir():
-        raise InputError(path, "scene", "a scene folder (run `akgvp scenes build`)", "missing")
+    expect_path(path, "scene", "dir", "a scene folder (run `akgvp scenes build`)")
     return load_scene(path)
 
 

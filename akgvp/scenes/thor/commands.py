@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from ...fields import Index, Positive, PositiveFloat, arg
 from ...paths import world_paths
 from ...profiles import get_profile
 
@@ -20,12 +21,12 @@ def register(scene_sub) -> None:
     p.add_argument("--data-root", default=None, help="data root (default: $AKGVP_DATA or ./data)")
     p.add_argument("--settings", default=None, help="YAML file of ThorSettings fields")
     p.add_argument("--platform", choices=["CloudRendering", "Linux64", "OSXIntel64", "auto"], default=None)
-    p.add_argument("--grid-size", type=float, default=None, help="metres (default: the profile's)")
-    p.add_argument("--fov", type=float, default=None, help="degrees (default 90)")
-    p.add_argument("--width", type=int, default=None, help="pixels (default: the profile's image size)")
-    p.add_argument("--height", type=int, default=None, help="pixels (default: the profile's image size)")
+    p.add_argument("--grid-size", type=arg(PositiveFloat), default=None, help="metres (default: the profile's)")
+    p.add_argument("--fov", type=arg(PositiveFloat), default=None, help="degrees (default 90)")
+    p.add_argument("--width", type=arg(Positive), default=None, help="pixels (default: the profile's image size)")
+    p.add_argument("--height", type=arg(Positive), default=None, help="pixels (default: the profile's image size)")
     p.add_argument("--x-display", default=None, help="X display for Linux64")
-    p.add_argument("--gpu-device", type=int, default=None, help="GPU index for CloudRendering")
+    p.add_argument("--gpu-device", type=arg(Index), default=None, help="GPU index for CloudRendering")
     p.add_argument("--local-executable-path", default=None, help="a Unity build already on disk")
     p.add_argument("--force", action="store_true", help="recollect scenes that exist with other settings")
     p.set_defaults(func=run_collect)

@@ -5,11 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ...constants import VISIBILITY_DISTANCE
-from ...errors import InputError
+from ...errors import InputError, from_validation
+from ...fields import Float, Int
+from ...io import read_yaml
 
 
 class ThorSettings(BaseModel):
@@ -17,24 +18,24 @@ class ThorSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    grid_size: float = Field(0.25, gt=0, description="Grid step in metres (gridSize; public data: 0.25).")
-    fov: float = Field(90.0, gt=0, lt=180, description="Camera field of view in degrees (fieldOfView).")
-    width: int = Field(224, ge=1, le=4096, description="Frame width in pixels.")
-    height: int = Field(224, ge=1, le=4096, description="Frame height in pixels.")
-    visibility_distance: float = Field(
+    grid_size: Float = Field(0.25, gt=0, description="Grid step in metres (gridSize; public data: 0.25).")
+    fov: Float = Field(90.0, gt=0, lt=180, description="Camera field of view in degrees (fieldOfView).")
+    width: Int = Field(224, ge=1, le=4096, description="Frame width in pixels.")
+    height: Int = Field(224, ge=1, le=4096, description="Frame height in pixels.")
+    visibility_distance: Float = Field(
         VISIBILITY_DISTANCE, gt=0, description="visibilityDistance in metres: objects farther are not 'visible'."
     )
     platform: Literal["CloudRendering", "Linux64", "OSXIntel64", "auto"] = Field(
         "CloudRendering", description="AI2-THOR platform: CloudRendering (headless, Vulkan), Linux64 (X11), or auto."
     )
     x_display: str | None = Field(None, description="X display for Linux64, e.g. ':0' (None: $DISPLAY).")
-    gpu_device: int | None = Field(None, ge=0, description="GPU index for CloudRendering (None: the default).")
+    gpu_device: Int | None = Field(None, ge=0, description="GPU index for CloudRendering (None: the default).")
     local_executable_path: str | None = Field(
         None, description="Path to a Unity build already on disk (skips the download)."
     )
     commit_id: str | None = Field(None, description="AI2-THOR build commit to use (None: the package default).")
-    server_timeout: float = Field(100.0, gt=0, description="Seconds to wait for the Unity process per action.")
-    start_timeout: float = Field(300.0, gt=0, description="Seconds to wait for the Unity process to start.")
+    server_timeout: Float = Field(100.0, gt=0, description="Seconds to wait for the Unity process per action.")
+    start_timeout: Float = Field(300.0, gt=0, description="Seconds to wait for the Unity process to start.")
 
     def controller_kwargs(self) -> dict:
         """Keyword arguments of ``ai2thor.controller.Controller`` (the platform as a class)."""
@@ -61,9 +62,7 @@ def load_settings(path: str | Path | None, defaults: dict | None = None, **overr
     data: dict = dict(defaults or {})
     if path is not None:
         path = Path(path)
-        if not path.is_file():
-            raise InputError(path, "settings", "a YAML file of ThorSettings", "missing")
-        loaded = yaml.safe_load(path.read_text()) or {}
+        loaded = read_yaml(path, "a YAML file of ThorSettings") or {}
         if not isinstance(loaded, dict):
             raise InputError(path, "(top level)", "a mapping of ThorSettings fields", type(loaded).__name__)
         data.update(loaded)
@@ -71,6 +70,4 @@ def load_settings(path: str | Path | None, defaults: dict | None = None, **overr
     try:
         return ThorSettings(**data)
     except ValidationError as e:
-        err = e.errors()[0]
-        field = ".".join(str(p) for p in err["loc"]) or "(settings)"
-        raise InputError(path, field, err["msg"], err.get("input")) from None
+        raise from_validation(path, e, model=ThorSettings) from None

@@ -1,0 +1,88 @@
+"""The run identity is one rule: the resolved config (defaults filled in, ``auto`` resolved) plus
+the content of every file the run reads (docs/harness.md, "Run identity")."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+from test_reliability import _shadow, tiny_built  # noqa: F401  (tiny_built: a fixture)
+
+from akgvp.provenance import identify, run_inputs
+from akgvp.spec import check
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+SPEC = """\
+family: {family}
+table: {table}
+title: identity
+profile: tiny
+seeds: [0]
+weights: {{clip-rn50: random-init}}
+defaults: {defaults}
+variants:
+  - {{name: A, overrides: {overrides}}}
+"""
+
+
+def _job(tmp_path: Path, name: str, family="main", table="I", defaults="{}", overrides="{}"):
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(SPEC.format(family=family, table=table, defaults=defaults, overrides=overrides))
+    return identify(check(p)[1][0])
+
+
+def test_two_spellings_of_one_run_hash_equal(tmp_path):
+    """Table IV's "all four" writes the AKGVP defaults out and the encoder scale explicitly; it is
+    Table I's AKGVP (CI) run all the same, so it is reused, not retrained."""
+    short = _job(tmp_path, "short", overrides="{navigator: {name: akgvp-ci, options: {done_gate: true}}}")
+    long = _job(tmp_path, "long", family="components", table="IV",
+                defaults="{encoder: {scale: tiny}, navigator: {name: akgvp-ci, options: {done_gate: true}}}",
+                overrides="{navigator: {options: {use_img: true, use_obj: true, use_gra: true, use_act: true}}}")
+    assert short.digest == long.digest and short.cfg != long.cfg
+    other = _job(tmp_path, "other", overrides="{navigator: {name: akgvp-ci, options: {use_img: false}}}")
+    assert other.digest != short.digest  # a value that differs from the default still counts
+    device = _job(tmp_path, "device", overrides="{navigator: {name: akgvp-ci}, train: {device: cpu}}")
+    assert device.digest == short.digest  # where it computes is not what it is (tagged instead)
+
+
+def test_a_zero_shot_runs_digest_covers_the_list_that_selects_its_checkpoints(tiny_built, tmp_path):  # noqa: F811
+    root = _shadow(tiny_built, tmp_path / "data", ("episodes",))
+    job = _job(tmp_path, "zs", family="zeroshot", table="II",
+               defaults=f"{{data_root: {root}, train: {{zero_shot: true}}, eval: {{episodes: zeroshot-test}}}}")
+    assert set(run_inputs(job.cfg)) >= {"episodes.val-seen", "episodes.zeroshot-test"}
+    file = root / "synthetic" / "tiny" / "episodes" / "val-seen.json"
+    data = json.loads(file.read_text())
+    data["episodes"] = data["episodes"][1:]  # another model-selection list
+    file.write_text(json.dumps(data))
+    assert identify(job).digest != job.digest
+    val = root / "synthetic" / "tiny" / "episodes" / "val.json"
+    val.write_text(val.read_text().replace('"seed": 0', '"seed": 7'))  # a list this run never reads
+    assert identify(job).digest == identify(identify(job)).digest
+
+
+def test_the_learned_detectors_file_and_graphs_are_in_the_identity(tiny_built, tmp_path):  # noqa: F811
+    root = _shadow(tiny_built, tmp_path / "data", ())
+    det = tmp_path / "detector.pt"
+    det.write_bytes(b"weights one")
+    job = _job(tmp_path, "det", defaults=f"{{data_root: {root}, detector: learned, detector_weights: {det}}}",
+               overrides="{navigator: {name: akgvp-base}}")
+    inputs = run_inputs(job.cfg)
+    assert inputs["detector"] == det and inputs["graphs"].name.endswith("+det-learned")
+    det.write_bytes(b"weights two")  # a retrained detector: a new run
+    assert identify(job).digest != job.digest
+    spelled = _job(tmp_path, "det2", defaults=f"{{data_root: {root}, detector: learned, detector_weights: {det}}}",
+                   overrides="{navigator: {name: akgvp-base, options: {hidden: 512}}}")
+    assert spelled.digest == identify(job).digest
+
+
+@pytest.mark.parametrize("field", ["data_root", "train.device"])
+def test_the_identity_leaves_out_only_where_a_run_computes(field):
+    from akgvp.rl.config import RunConfig
+
+    ident = RunConfig().identity()
+    section, _, key = field.rpartition(".")
+    assert key not in (ident[section] if section else ident)
+    assert ident["encoder"]["scale"] == "tiny" and ident["navigator"]["options"]["use_img"] is True
