@@ -28,7 +28,13 @@ from toys import toy_scene  # noqa: E402
 
 from akgvp.encoders import create_encoder  # noqa: E402
 from akgvp.encoders.base import INPUT_SIZE  # noqa: E402
-from akgvp.encoders.store import BF16_TOLERANCE, build_scene, choose_compute, write_objects  # noqa: E402
+from akgvp.encoders.store import (  # noqa: E402
+    BF16_TOLERANCE,
+    auto_compute,
+    build_scene,
+    probe_compute,
+    write_objects,
+)
 from akgvp.scenes.contract import write_scene  # noqa: E402
 from akgvp.scenes.world import World  # noqa: E402
 
@@ -136,13 +142,14 @@ def main() -> None:
         return
     probe = np.asarray(frames[: min(16, len(frames))])
     encoder.set_channels_last(False)
-    _, contiguous = choose_compute(encoder, probe, "auto")
+    contiguous = probe_compute(encoder, probe)
     encoder.set_channels_last(True)
-    mode, cl = choose_compute(encoder, probe, "auto")
+    cl = probe_compute(encoder, probe)
+    mode, why = auto_compute(device)
     r = cl["images_per_s"]
     print(f"fp32 contiguous: {contiguous['images_per_s']['fp32']:.2f} images/s; fp32 channels_last: {r['fp32']:.2f}; "
           f"bf16 channels_last: {r['bf16']:.2f} images/s ({len(probe)}-frame probe)")
-    print(f"bf16 vs fp32 relative L2 error: {cl['bf16_rel_err']:.2e} (tolerance {BF16_TOLERANCE:.0e}); auto picks {mode}")
+    print(f"bf16 vs fp32 relative L2 error: {cl['bf16_rel_err']:.2e} (reference {BF16_TOLERANCE:.0e}); `--dtype auto` builds {mode} ({why})")
     step, frozen = unfrozen_step(encoder, size)
     print(f"unfrozen step (16 frames, forward+backward incl. preprocessing): {step:.2f} s; frozen forward of 16: {frozen:.2f} s")
 

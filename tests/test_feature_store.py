@@ -159,10 +159,10 @@ def test_cli_build_and_verify(tmp_path, capsys):
     assert "RANDOM-INIT" in err and "built" in err
     assert main(["features", "verify", *argv]) == 0
     assert "features ok" in capsys.readouterr().out
-    assert main(["features", "build", *argv, "--threads", "1"]) == 0  # --dtype auto: probe, recorded
+    assert main(["features", "build", *argv, "--threads", "1"]) == 0  # --dtype auto: the fp32 store stays
     assert "'up-to-date': 16" in capsys.readouterr().err
-    probe = json.loads((paths.features("clip-rn50-tiny@random-init") / "compute-probe.json").read_text())
-    assert probe["compute"] in ("fp32", "bf16") and set(probe["images_per_s"]) == {"fp32", "bf16"}
+    manifest = json.loads((paths.features("clip-rn50-tiny@random-init") / "manifest.json").read_text())
+    assert manifest["compute"] == "fp32" and manifest["compute_reason"] == "--dtype fp32"
     bad = ["features", "build", "--profile", "tiny", "--data-root", str(tmp_path), "--weights", str(tmp_path / "x.pt")]
     assert main(bad) == 2
     err = capsys.readouterr().err.strip()
@@ -183,3 +183,44 @@ def test_bf16_build_over_an_fp32_partial_build_restarts(tmp_path, encoder):
     assert rows[0] == ("FloorPlan1", 16)  # restarted at row 0, not at the 48 fp32 rows
     assert json.loads((tmp_path / "cut/FloorPlan1" / MANIFEST).read_text())["compute"] == "bf16"
     assert store_bytes(tmp_path / "cut", NAMES[:1]) == store_bytes(tmp_path / "clean", NAMES[:1])
+
+
+def test_dtype_auto_is_what_the_cpu_has_never_a_timing():
+    from akgvp.encoders.store import auto_compute
+
+    assert auto_compute("cpu", {"avx2", "amx_bf16", "amx_tile"})[0] == "bf16"
+    mode, reason = auto_compute("cpu", {"avx2", "avx512f"})
+    assert mode == "fp32" and "amx_bf16" in reason
+
+
+def test_the_same_build_under_different_load_gives_byte_identical_stores(tmp_path, monkeypatch):
+    """``features build --dtype auto`` twice, once with fp32 and once with bf16 running slower
+    (another job on the cores): the same mode, the same bytes, the mode and why in the manifest."""
+    import time
+
+    from akgvp.encoders import base
+    from akgvp.encoders.store import auto_compute
+
+    monkeypatch.setattr("akgvp.machine.cpu_flags", lambda: {"avx2"})
+    real, names = base.Encoder.encode_images, get_profile("tiny").all_scenes()
+    stores = []
+    for slowed in ("fp32", "bf16"):
+        calls = []
+
+        def loaded(self, frames, dtype="fp32", _slowed=slowed, _calls=calls):
+            t, out = time.perf_counter(), real(self, frames, dtype)
+            _calls.append(dtype)
+            if dtype == _slowed and len(_calls) <= 4:  # the load is there while the build starts
+                time.sleep(4 * (time.perf_counter() - t) + 0.02)
+            return out
+
+        monkeypatch.setattr(base.Encoder, "encode_images", loaded)
+        root = tmp_path / slowed
+        make_world(world_paths("synthetic", "tiny", root).scenes, names=names, image=8)
+        argv = ["--profile", "tiny", "--data-root", str(root), "--weights", "random-init", "--device", "cpu"]
+        assert main(["features", "build", *argv, "--threads", "1", "--batch", "512"]) == 0
+        store = world_paths("synthetic", "tiny", root).features("clip-rn50-tiny@random-init")
+        stores.append({str(f.relative_to(store)): f.read_bytes() for f in sorted(store.rglob("*")) if f.is_file()})
+    assert stores[0] == stores[1]
+    manifest = json.loads(stores[0]["manifest.json"])
+    assert manifest["compute"] == auto_compute("cpu", {"avx2"})[0] == "fp32" and "amx_bf16" in manifest["compute_reason"]

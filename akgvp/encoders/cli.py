@@ -8,9 +8,7 @@ import sys
 import time
 
 from ..errors import InputError
-
-PROBE_FRAMES = {"full": 4, "tiny": 32}
-PROBE_FILE = "compute-probe.json"
+from ..fields import Positive, arg
 
 
 def register(sub) -> None:
@@ -18,10 +16,10 @@ def register(sub) -> None:
     fsub = p.add_subparsers(dest="features_command", metavar="FEATURES_COMMAND", required=True)
     b = fsub.add_parser("build", help="encode all scenes of a profile (resumable, refreshes stale scenes)")
     _common(b)
-    b.add_argument("--batch", type=int, default=64, help="frames per forward pass (default 64)")
+    b.add_argument("--batch", type=arg(Positive), default=64, help="frames per forward pass (default 64)")
     b.add_argument("--dtype", choices=("auto", "fp32", "bf16"), default="auto",
-                   help="compute dtype; auto = a timed probe of both at start-up, bf16 only if faster and within tolerance")
-    b.add_argument("--threads", type=int, default=None, help="torch threads (default: all cores)")
+                   help="compute dtype; auto = bf16 where the hardware has native bf16 (a CPU with AMX, a CUDA device of compute capability 8.0+), else fp32 (docs/encoders.md)")
+    b.add_argument("--threads", type=arg(Positive), default=None, help="torch threads (default: all cores)")
     b.add_argument("--deterministic", action="store_true", help="fp32 compute and 1 thread (same as --dtype fp32 --threads 1; docs/harness.md)")
     b.add_argument("--device", default="auto", help="auto (cuda if present, else cpu) | cpu | cuda[:N]")
     b.set_defaults(func=cmd_build)
@@ -60,10 +58,8 @@ def cmd_build(args) -> int:
     import torch
     from rich import progress as rp
 
-    from .store import build_scene, write_objects
+    from .store import auto_compute, build_scene, record_compute, write_objects
 
-    if args.batch < 1:
-        raise InputError(None, "--batch", "a positive number of frames", args.batch)
     if getattr(args, "deterministic", False):
         args.dtype, args.threads = "fp32", 1
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
@@ -74,8 +70,8 @@ def cmd_build(args) -> int:
     except (RuntimeError, AssertionError) as e:
         raise InputError(None, "--device", "an available torch device", f"{args.device}: {e}") from None
     encoder.set_channels_last(True)
-    compute, figures = _compute(args.dtype, encoder, world, store_dir / PROBE_FILE, device)
-    print(f"features: {encoder.tag} -> {store_dir}; {device} compute {compute} {figures}", file=sys.stderr)
+    compute, reason = auto_compute(device) if args.dtype == "auto" else (args.dtype, f"--dtype {args.dtype}")
+    print(f"features: {encoder.tag} -> {store_dir}; {device} compute {compute} ({reason})", file=sys.stderr)
     write_objects(encoder, store_dir)
     t0, status = time.perf_counter(), {}
     columns = (rp.TextColumn("{task.description}"), rp.BarColumn(), rp.MofNCompleteColumn(), rp.TimeRemainingColumn())
@@ -88,28 +84,10 @@ def cmd_build(args) -> int:
                 on_batch=lambda _n, rows, base=int(world.offsets[i]): bar.update(task, completed=base + rows),
             )
             bar.update(task, completed=int(world.offsets[i + 1]))
+    record_compute(store_dir, reason)
     counts = {k: sum(v == k for v in status.values()) for k in ("built", "resumed", "up-to-date")}
     print(f"features: {world.n_states} states in {len(status)} scenes {counts}, {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
-
-
-def _compute(requested: str, encoder, world, record, device: str) -> tuple[str, dict]:
-    """fp32 or bf16: as requested; for "auto" the mode recorded by this store's first probe on
-    this device (so a resumed build keeps its mode), else a start-up probe, then recorded."""
-    import numpy as np
-
-    from ..io import atomic_write_json
-    from .store import COMPUTE_MODES, choose_compute, read_json
-
-    if requested != "auto":
-        return requested, {"requested": requested}
-    rec = read_json(record)
-    if rec and rec.get("device") == device and rec.get("compute") in COMPUTE_MODES:
-        return rec["compute"], {"recorded probe": str(record)}
-    probe = np.asarray(world.scenes[0].frames[: PROBE_FRAMES[encoder.scale]])
-    compute, figures = choose_compute(encoder, probe, "auto")
-    atomic_write_json(record, {"compute": compute, "device": device, **figures})
-    return compute, figures
 
 
 def cmd_verify(args) -> int:

@@ -30,7 +30,7 @@ import torch
 
 from ..constants import CATEGORIES
 from ..errors import InputError
-from ..io import atomic_write_bytes, atomic_write_json, preallocate
+from ..io import atomic_write_bytes, atomic_write_json, expect_path, preallocate
 from ..scenes.contract import Scene
 from ..scenes.world import World
 from .base import Encoder
@@ -42,7 +42,7 @@ OBJECTS = "objects.npy"
 IMAGE = "image.npy"
 PARTIAL = "image.npy.partial"
 PROGRESS = "progress.json"
-#: Largest relative L2 error ||bf16 - fp32|| / ||fp32|| accepted before bf16 may be chosen.
+#: Relative L2 error ||bf16 - fp32|| / ||fp32|| that ``benchmarks/features.py`` compares bf16 against.
 BF16_TOLERANCE = 3e-2
 #: Compute modes: channels_last always (measured faster for RN50 on this CPU), dtype fp32 or bf16.
 COMPUTE_MODES = ("fp32", "bf16")
@@ -89,14 +89,32 @@ def _same_key(manifest: dict | None, key: dict) -> bool:
 # ---------------------------------------------------------------------------------------- build
 
 
-def choose_compute(encoder: Encoder, frames: np.ndarray, requested: str = "auto") -> tuple[str, dict]:
-    """Pick "fp32" or "bf16" for ``requested="auto"`` by a timed probe on ``frames (n, H, W, 3)``.
+#: CPU flags of a native bf16 matrix unit (Intel AMX): where ``--dtype auto`` computes in bf16.
+NATIVE_BF16_FLAGS = ("amx_bf16",)
 
-    Both modes run once to warm up and once timed; bf16 wins only if it is faster and its
-    features are within :data:`BF16_TOLERANCE` (relative L2) of fp32. Returns (mode, probe figures).
-    """
-    if requested != "auto":
-        return requested, {"requested": requested}
+
+def auto_compute(device: str, flags: set[str] | None = None) -> tuple[str, str]:
+    """What ``--dtype auto`` means on ``device``, decided by what the hardware has, never by a
+    timing (so one command on one machine always builds the same store): bf16 on a CPU with a
+    native bf16 matrix unit (:data:`NATIVE_BF16_FLAGS` in its ``/proc/cpuinfo`` flags; ``flags``
+    overrides them) or on a CUDA device of compute capability 8.0 or later, else fp32.
+    Returns ``(mode, reason)``; the reason goes into the store's manifest."""
+    if device.startswith("cuda"):
+        major, minor = torch.cuda.get_device_capability(torch.device(device))
+        ok = major >= 8
+        return ("bf16" if ok else "fp32"), f"auto: CUDA compute capability {major}.{minor} ({'>=' if ok else '<'} 8.0, native bf16 {'yes' if ok else 'no'})"
+    from ..machine import cpu_flags
+
+    have = [f for f in NATIVE_BF16_FLAGS if f in (cpu_flags() if flags is None else flags)]
+    if have:
+        return "bf16", f"auto: the CPU has {have[0]} (native bf16)"
+    return "fp32", f"auto: the CPU has none of {list(NATIVE_BF16_FLAGS)} (no native bf16)"
+
+
+def probe_compute(encoder: Encoder, frames: np.ndarray) -> dict:
+    """Images/s of fp32 and bf16 on ``frames (n, H, W, 3)`` (one warm-up, one timed pass each) and
+    the relative L2 error of bf16 against fp32: what ``benchmarks/features.py`` reports. Nothing
+    in a build reads it (:func:`auto_compute` decides)."""
     rates, out = {}, {}
     for mode in COMPUTE_MODES:
         encoder.encode_images(frames, mode)
@@ -104,8 +122,16 @@ def choose_compute(encoder: Encoder, frames: np.ndarray, requested: str = "auto"
         out[mode] = encoder.encode_images(frames, mode)
         rates[mode] = len(frames) / (time.perf_counter() - t)
     err = float(torch.linalg.vector_norm(out["bf16"] - out["fp32"]) / torch.linalg.vector_norm(out["fp32"]).clamp_min(1e-30))
-    ok = rates["bf16"] > rates["fp32"] and err <= BF16_TOLERANCE
-    return ("bf16" if ok else "fp32"), {"images_per_s": rates, "bf16_rel_err": err}
+    return {"images_per_s": rates, "bf16_rel_err": err}
+
+
+def record_compute(store_dir: Path, reason: str) -> None:
+    """Write the compute mode(s) of the store's scenes into its ``manifest.json`` (``compute``)
+    with why (``compute_reason``) when they changed; an unchanged store stays byte-identical."""
+    manifest = read_json(store_dir / MANIFEST) or {}
+    modes = ",".join(sorted({str((read_json(m) or {}).get("compute")) for m in store_dir.glob(f"*/{MANIFEST}")}))
+    if manifest and manifest.get("compute") != modes:
+        atomic_write_json(store_dir / MANIFEST, {**manifest, "compute": modes, "compute_reason": reason})
 
 
 def write_objects(encoder: Encoder, store_dir: Path) -> None:
@@ -234,8 +260,7 @@ class SceneFeatures:
 
 
 def _load_npy(file: Path, field: str, dtype: str, shape: list[int], mmap: bool) -> np.ndarray:
-    if not file.is_file():
-        raise InputError(file, field, "the array file of the feature store", "missing")
+    expect_path(file, field, "file", "the array file of the feature store")
     try:
         a = np.load(file, mmap_mode="r" if mmap else None, allow_pickle=False)
     except (ValueError, OSError, EOFError) as e:
