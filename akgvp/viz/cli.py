@@ -9,6 +9,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import InputError
+from ..fields import Index, Positive, arg
+from ..io import expect_path
 
 if TYPE_CHECKING:  # rerun, matplotlib and torch load only when a command runs
     from .compare import EpisodeGroup
@@ -101,12 +103,13 @@ def cmd_viz(args: argparse.Namespace) -> int:
     episodes, _ = _check_episodes(args.episodes), _check_quality(args.jpeg_quality)
     runs = _resolve([args.run, *(args.compare or [])], args.labels, args.config)
     split = args.split or runs[0].cfg.eval.episodes
-    groups = collect_groups(runs, episodes, args.split)
     out = Path(args.out) if args.out else _default_rrd(Path(args.run), split, episodes)
+    expect_path(out, "--out", "out-file", "a .rrd file to write")
+    groups = collect_groups(runs, episodes, args.split)
     stats = _record(out, groups, args.jpeg_quality)
     _log_mlflow(out, args.mlflow_run, args.tracking_uri)
     print(f"wrote {out}: {stats.bytes} bytes, {stats.steps} steps, {stats.bytes_per_step:.0f} bytes/step "
-          f"(JPEG frames {stats.frame_bytes / max(stats.steps, 1):.0f} bytes/step); open with: rerun {out}")
+          f"(JPEG frames {stats.frame_bytes / max(stats.steps, 1):.0f} bytes/step); open with: rerun --bind 127.0.0.1 {out}")
     return 0
 
 
@@ -125,6 +128,9 @@ def _provenance(runs: list[Run]) -> str:
 
 def cmd_figure3(args: argparse.Namespace) -> int:
     episodes, _ = _check_episodes(args.episodes), _check_quality(args.jpeg_quality)
+    for flag, path in (("--out", args.out), ("--rrd", args.rrd)):
+        if path:
+            expect_path(path, flag, "out-file", "a file to write")
     runs = _resolve(args.runs, args.labels, args.config)
     groups = collect_groups(runs, episodes, args.split)
     from .figure3 import write_figure3
@@ -137,11 +143,11 @@ def cmd_figure3(args: argparse.Namespace) -> int:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--episodes", type=int, nargs="+", required=True, metavar="I", help="indices into the fixed episode list")
+    p.add_argument("--episodes", type=arg(Index), nargs="+", required=True, metavar="I", help="indices into the fixed episode list")
     p.add_argument("--split", choices=SPLITS, default=None, help="episode list (default: the run config's eval.episodes)")
     p.add_argument("--labels", nargs="+", default=None, help="display names, one per run (default: navigator names)")
     p.add_argument("--config", default=None, help="run config of the first run when it is not beside the checkpoint")
-    p.add_argument("--jpeg-quality", type=int, default=75, help="JPEG quality of recorded frames (default 75)")
+    p.add_argument("--jpeg-quality", type=arg(Positive), default=75, help="JPEG quality of recorded frames (default 75)")
 
 
 def register(sub) -> None:
@@ -158,5 +164,5 @@ def register(sub) -> None:
     _common(f)
     f.add_argument("--out", default="figure3.png", help="output PNG (default ./figure3.png; the pipeline's is reports/<profile>/figure3.png, `akgvp figure3-report`)")
     f.add_argument("--rrd", default=None, help="also write the side-by-side Rerun recording here")
-    f.add_argument("--dpi", type=int, default=150, help="PNG resolution (default 150)")
+    f.add_argument("--dpi", type=arg(Positive), default=150, help="PNG resolution (default 150)")
     f.set_defaults(func=cmd_figure3)
