@@ -11,8 +11,13 @@ from pathlib import Path
 
 
 def data_root(explicit: str | Path | None = None) -> Path:
-    """The data root: ``explicit`` if given, else ``$AKGVP_DATA``, else ``./data``."""
-    return Path(explicit or os.environ.get("AKGVP_DATA") or "data")
+    """The data root: ``explicit`` if given, else ``$AKGVP_DATA``, else ``./data``; a file there
+    is an :class:`~akgvp.errors.InputError` (a folder is read and written under it)."""
+    from .io import expect_path
+
+    root = Path(explicit or os.environ.get("AKGVP_DATA") or "data")
+    return expect_path(root, "--data-root" if explicit else "$AKGVP_DATA" if os.environ.get("AKGVP_DATA") else "data root",
+                       "out-dir", "a data root folder")
 
 
 @dataclass(frozen=True)

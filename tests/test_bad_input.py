@@ -192,6 +192,20 @@ def test_nonsense_numbers_on_the_command_line_are_usage_errors(argv, flag, capsy
     assert code == 2 and f"argument {flag}: expected " in err
 
 
+@pytest.mark.parametrize("argv,flag", [
+    (["episodes", "build", "--profile", "tiny", "--data-root", "{file}"], "--data-root"),
+    (["graph", "build", "--profile", "tiny", "--data-root", "{tmp}", "--out", "{file}/graphs"], "--out"),
+    (["scenes", "export", "--format", "savn", "--profile", "tiny", "--data-root", "{tmp}", "--out", "{file}"], "--out"),
+    (["scenes", "show", "FloorPlan1", "--data-root", "{tmp}", "--out", "{tmp}"], "--out"),
+])
+def test_a_file_where_a_folder_goes_and_back_is_refused_first(argv, flag, tmp_path, capsys):
+    file = tmp_path / "a-file"
+    file.write_text("")
+    code, err = _exit([a.format(file=file, tmp=tmp_path) for a in argv], capsys)
+    assert code == 2 and f": {flag}: expected " in err and ("a file, not a folder" in err or "a folder, not a file" in err
+                                                            or "is a file, not a folder" in err), err
+
+
 @pytest.fixture
 def run_dir(tiny_built, tmp_path):  # noqa: F811
     """A run folder of the tiny world: config.json and a checkpoint file (never loaded into a model)."""

@@ -13,6 +13,7 @@ import numpy as np
 from ..constants import CATEGORIES, ROOM_TYPES, ZERO_SHOT_HELD_OUT
 from ..errors import InputError
 from ..fields import PositiveFloat, Seed, arg
+from ..io import expect_path
 from ..paths import world_paths
 from ..profiles import get_profile
 
@@ -132,20 +133,22 @@ def run_build(args) -> int:
     profile = get_profile(args.profile)
     args.zones = zones_of(args.zones, profile)
     paths = world_paths(args.world, profile.name, args.data_root)
-    world = World.open(paths.scenes, profile.scenes("train"))
     scale = profile.encoder_scale if args.scale == "auto" else args.scale
     from ..encoders import encoder_tag
 
     tag = encoder_tag(args.encoder, args.weights, scale)
+    out = Path(args.out) if args.out else paths.graphs(tag + (LEARNED_GRAPHS if args.detector == "learned" else ""))
+    fig_dir = Path(args.figures) if args.figures else Path("reports") / "graph" / f"{args.world}-{profile.name}" / tag
+    expect_path(out, "--out", "out-dir", "a folder for the graphs")
+    if not args.no_figures:
+        expect_path(fig_dir, "--figures", "out-dir", "a folder for the pictures")
     obj, stamp = _object_features(paths.features(tag), args.encoder, args.weights, scale, paths.pretrained)
-    base_det, det_tag = None, ""
+    base_det = None
     if args.detector == "learned":
         from ..pretrain.detector import LearnedDetector, default_detector_weights
 
         base_det = LearnedDetector(args.detector_weights or default_detector_weights(paths.base), paths.base / "detections")
-        det_tag = LEARNED_GRAPHS
-    out = Path(args.out) if args.out else paths.graphs(tag + det_tag)
-    fig_dir = Path(args.figures) if args.figures else Path("reports") / "graph" / f"{args.world}-{profile.name}" / tag
+    world = World.open(paths.scenes, profile.scenes("train"))
     common = {"encoder": tag, "weights_stamp": stamp, "world": args.world, "profile": profile.name,
               "zones": args.zones, "epsilon": args.epsilon, "seed": args.seed,
               "object_features_sha256": hashlib.sha256(obj.tobytes()).hexdigest(),

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..fields import Positive, PositiveFloat, Seed, arg
+from ..io import expect_path
 
 #: Steps and batch of each pre-training per profile (tiny: the tests, seconds).
 STEPS = {"tiny": {"clip": 12, "imagenet": 12, "detector": 12},
@@ -114,7 +115,7 @@ def cmd_pretrain(args) -> int:
     if device != "cpu":
         print(f"pretrain: note: {device} requested; this trainer runs on the CPU", file=sys.stderr)
     corpus = load_corpus(corpus_dir(base, size))
-    out = Path(args.out) if args.out else default_weights(base, args.kind, scale)
+    out = expect_path(Path(args.out) if args.out else default_weights(base, args.kind, scale), "--out", "out-file", "a weights file to write")
     cfg = LoopConfig(steps=steps, batch=batch, lr=args.lr, seed=args.seed, threads=args.threads)
     meta = _trainer(args.kind)(corpus, out, scale, cfg)
     print(f"pretrain {args.kind}: {out} stamp {meta['stamp']}; eval loss {meta['eval_loss_before']:.4f} -> "
@@ -161,7 +162,7 @@ def cmd_report(args) -> int:
         raise InputError(det_file, "--detector-weights", "a detector file (`akgvp pretrain detector`)", "missing")
     det = LearnedDetector(det_file, base / "detections") if det_file.is_file() else None
     rep = build_report(paths, profile, encoders, det)
-    out = Path(args.out) if args.out else Path("reports") / profile.name
+    out = expect_path(Path(args.out) if args.out else Path("reports") / profile.name, "--out", "out-dir", "a folder for perception.md / .json")
     atomic_write_json(out / "perception.json", rep)
     atomic_write_bytes(out / "perception.md", render_markdown(rep).encode())
     print(f"wrote {out / 'perception.md'} and {out / 'perception.json'}", file=sys.stderr)

@@ -137,7 +137,7 @@ def run_export(args: argparse.Namespace) -> int:
     else:
         base = world_paths(args.world, get_profile(args.profile).name, args.data_root).scenes
         dirs = [base / n for n in (args.scenes or get_profile(args.profile).all_scenes())]
-    out = Path(args.out)
+    out = expect_path(args.out, "--out", "out-dir", "a Scene_Data folder to write (one folder per scene)")
     for d in track(dirs, "export savn", unit="scene"):
         scene = load_scene(d)
         export_savn(scene, out / scene.name)

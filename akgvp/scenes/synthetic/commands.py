@@ -124,6 +124,7 @@ def show_sheet(scene: Scene) -> Image.Image:
 
 
 def cmd_show(args) -> int:
+    expect_path(args.out, "--out", "out-file", "a PNG file to write")
     scene = _load(args)
     buf = io.BytesIO()
     show_sheet(scene).save(buf, format="PNG", optimize=True)
