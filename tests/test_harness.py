@@ -364,7 +364,8 @@ def test_tiny_profile_run_of_each_family(tiny_data, tmp_path: Path, empty_db: Pa
             "--weights", "random-init", "--imagenet-weights", "random-init", "--detector", "oracle"]
     assert main(["tables", *(str(root / r) for r in TINY_ROWS), *args]) == 0
     md = (reports / "tableIV-components.md").read_text()
-    assert "1 finished of 7 expected" in md and "(n=1)" in md
+    # "all four" writes Table I's AKGVP (CI) defaults out: the same run, reused (one identity rule)
+    assert "2 finished of 7 expected; 1 reused from family main" in md and "(n=1)" in md
     tables = ["tableI-main", "tableII-zeroshot", "tableIII-pretraining", "tableIV-components"]
     assert {p.name for p in reports.glob("*.png")} == {f"{t}-{kind}.png" for t in tables for kind in ("bars", "curves", "budget")}
 
