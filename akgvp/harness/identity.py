@@ -32,24 +32,32 @@ PIPELINE_OUTPUTS = ("dvc.lock", "reports", "params.yaml")
 
 
 def project_root() -> str:
-    """The git work tree holding this package's code (raises ``CalledProcessError`` outside one)."""
-    here = Path(__file__).resolve().parent
-    return subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
+    """The git work tree that tracks this package's code. Raises ``CalledProcessError`` outside a
+    work tree, and when this code is an untracked copy inside another repository (that
+    repository's HEAD says nothing about this code)."""
+    here = Path(__file__).resolve()
+    top = subprocess.run(["git", "rev-parse", "--show-toplevel"], cwd=here.parent, capture_output=True, text=True, check=True).stdout.strip()
+    subprocess.run(["git", "ls-files", "--error-unmatch", "--", str(here)], cwd=top, capture_output=True, check=True)
+    return top
 
 
 def git_commit(cwd: str | Path | None = None) -> str:
     """``HEAD`` of the project (``+dirty`` when tracked files other than the pipeline's own
-    outputs, :data:`PIPELINE_OUTPUTS`, have changes), or ``"unknown"``. ``cwd`` None: the
-    repository holding this package's code, wherever the command was started from."""
+    outputs, :data:`PIPELINE_OUTPUTS`, have changes), or ``"unknown"``: outside a git work tree,
+    and in a folder no file of which the work tree tracks (a copy of the project without its
+    ``.git`` placed inside another repository). ``cwd`` None: the repository holding this
+    package's code (:func:`project_root`), wherever the command was started from."""
     status = ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *(f":(exclude){p}" for p in PIPELINE_OUTPUTS)]
     try:
         cwd = project_root() if cwd is None else cwd
+        tracked = subprocess.run(["git", "ls-files", "--", "."], cwd=cwd, capture_output=True, text=True, check=True).stdout
+        if not tracked.strip():
+            return "unknown"
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
         dirty = subprocess.run(status, cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if dirty else "")
-
 
 
 def wall_time_record(since: float, command: str, now: float | None = None) -> dict:
@@ -142,17 +150,19 @@ def _identity_tags(job: RunJob) -> dict[str, str]:
 
 
 def input_paths(cfg: RunConfig) -> dict[str, Path]:
-    """The data a run reads, by role: the episode lists, the feature store and the graphs."""
-    from ..envs.episodes import SPLIT_FILES
-    from ..rl.context import encoder_tag, graph_tag, run_paths
+    """The data a run reads, by role: the episode folder and every input of
+    :func:`akgvp.provenance.run_inputs` (the one list the run identity hashes)."""
+    from ..provenance import run_inputs
+    from ..rl.context import run_paths
 
-    paths = run_paths(cfg)
-    return {"episodes": paths.episodes, "features": paths.features(encoder_tag(cfg)), "graphs": paths.graphs(graph_tag(cfg)),
-            "eval_episodes": paths.episodes / SPLIT_FILES[cfg.eval.episodes]}
+    return {"episodes": run_paths(cfg).episodes, **run_inputs(cfg)}
 
 
 def _same_path(p: str, inputs: dict[str, Path]) -> bool:
-    return any(Path(p).resolve() == q.resolve() for q in inputs.values())
+    """The DVC output ``p`` is one of ``inputs`` or the folder holding one (a graphs folder holds
+    the zero-shot graphs a run opens)."""
+    out = Path(p).resolve()
+    return any(out == q.resolve() or out in q.resolve().parents for q in inputs.values())
 
 
 def source_tags(job: RunJob, cwd: str | Path | None = None) -> dict[str, str]:
@@ -219,11 +229,11 @@ def run_datasets(cfg: RunConfig) -> list:
     from mlflow.data.meta_dataset import MetaDataset
     from mlflow.entities import DatasetInput, InputTag
 
-    from ..envs.episodes import SPLIT_FILES
+    from ..rl.context import validation_split
 
     paths, dvc = input_paths(cfg), dvc_hashes()
-    roles = {"train_val": paths["episodes"] / SPLIT_FILES["val"], cfg.eval.episodes: paths["eval_episodes"],
-             "features": paths["features"], "graphs": paths["graphs"]}
+    lists = {"train_val": paths[f"episodes.{validation_split(cfg)}"], cfg.eval.episodes: paths[f"episodes.{cfg.eval.episodes}"]}
+    roles = {**lists, **{k: v for k, v in paths.items() if not k.startswith("episodes")}}  # features, graphs, detector
     out = []
     for role, path in roles.items():
         if not path.exists():
