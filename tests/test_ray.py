@@ -1,5 +1,7 @@
-"""``akgvp run --executor ray`` against a Ray cluster this test starts on 127.0.0.1 (its own
-temp dir and ports; stopped by its process group, never ``ray stop``)."""
+"""``akgvp run --executor ray`` against a Ray cluster this test starts with ``--node-ip-address
+127.0.0.1`` (its own temp dir and ports; stopped by its process group, never ``ray stop``).
+Ray's servers still listen on every interface, which is why akgvp itself never starts one
+(tests/test_runner_reliability.py)."""
 
 from __future__ import annotations
 

@@ -190,9 +190,21 @@ class InlineExecutor:
 
 
 class RayExecutor:
-    """One Ray task per run (``num_cpus=1``); Ray schedules them on its cluster."""
+    """One Ray task per run (``num_cpus=1``); Ray schedules them on the cluster at ``address``.
+
+    There is no local Ray: one started here would listen on every network interface (Ray's GCS,
+    raylet, dashboard agent and workers bind 0.0.0.0 whatever ``node_ip_address`` says), and
+    everything akgvp starts listens on 127.0.0.1 only, so a missing ``address`` is an
+    :class:`~akgvp.errors.InputError` before anything starts (``--executor local`` runs the same
+    runs on this machine; a cluster is one its owner started, docs/harness.md)."""
 
     def __init__(self, fn: Callable, address: str | None):
+        if not address:
+            from ..errors import InputError
+
+            raise InputError(None, "--address", "the address of a Ray cluster you started (`ray start --head` on a trusted "
+                             "network, docs/harness.md 'On several machines'), or --executor local for this machine",
+                             "none: a local Ray would listen on every network interface, so akgvp starts none")
         import ray
 
         ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=True)  # runs' progress lines reach the driver's log
