@@ -12,7 +12,14 @@ import importlib
 import importlib.util
 import sys
 
-from .errors import DISK_SPACE, InputError, disk_full, is_disk_full
+from .errors import (
+    DISK_SPACE,
+    InputError,
+    Interrupted,
+    disk_full,
+    interrupt_on_sigterm,
+    is_disk_full,
+)
 
 #: Modules that contribute sub-commands, in pipeline order.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -39,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    interrupt_on_sigterm()
     try:
         return int(args.func(args) or 0)
     except InputError as e:
@@ -49,9 +57,10 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"akgvp: error: {_with_output_options(disk_full(e.filename or '<unknown file>'), args)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("akgvp: interrupted (rerun the same command to resume)", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:  # Ctrl-C, or SIGTERM (turned into Interrupted by the handler above)
+        print(f"akgvp: interrupted{f' by {e}' if isinstance(e, Interrupted) else ''} (rerun the same command to resume)",
+              file=sys.stderr)
+        return 128 + getattr(e, "signum", 2)
 
 
 #: Options that say where a command writes, as ``argparse`` stores them.

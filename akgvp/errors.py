@@ -103,6 +103,31 @@ def is_disk_full(e: BaseException) -> bool:
     return e.errno in DISK_FULL or (e.errno is None and bool(_SHORT_WRITE.search(str(e))))
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT (Ctrl-C) or SIGTERM, raised in the main thread so that a command ends its work on
+    the way out (``akgvp run`` marks its runs KILLED); ``akgvp`` exits ``128 + signum``."""
+
+    def __init__(self, signum: int):
+        import signal
+
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+def interrupt_on_sigterm() -> None:
+    """From now on SIGTERM (``kill``, a job scheduler, ``dvc`` stopping a stage) raises
+    :class:`Interrupted` in the main thread, as Ctrl-C raises ``KeyboardInterrupt``, so the work
+    in progress is ended on the way out instead of dying mid-step (no-op outside the main thread)."""
+    import signal
+    import threading
+
+    def handler(signum, _frame):
+        raise Interrupted(signum)
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
+
+
 class RemoteError(RuntimeError):
     """An exception raised in another process that could not itself be pickled: its type name,
     message and traceback text travel instead (:func:`portable`)."""

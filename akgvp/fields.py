@@ -25,6 +25,8 @@ Seed = Annotated[Int, Field(ge=0, le=2**32 - 1)]
 Positive = Annotated[Int, Field(ge=1)]
 #: An index or count that may be 0 (episode indices, GPU numbers).
 Index = Annotated[Int, Field(ge=0)]
+#: A moment as seconds since 1970 (``date +%s``): 0 ... year 9999 (``datetime`` takes no later).
+Epoch = Annotated[Float, Field(ge=0, le=253402300799)]
 #: A real number > 0 (learning rates, distances).
 PositiveFloat = Annotated[Float, Field(gt=0)]
 

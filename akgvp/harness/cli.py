@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from ..errors import InputError
+from ..fields import Epoch, Positive, Seed, arg
 from ..rl.config import DETECTORS, ENCODER_SCALES
 from ..spec import ExperimentSpec, RunJob, check, expand, with_overrides
 
@@ -20,7 +22,7 @@ def _matrix_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--imagenet-weights", help="ImageNet RN50 weights (inworld | random-init | IMAGENET1K_V2 | pretrained | FILE; default: the spec's)")
     p.add_argument("--encoder-scale", choices=ENCODER_SCALES, help="encoder architecture scale of every run (default: the spec's, i.e. the profile's)")
     p.add_argument("--detector", choices=DETECTORS, help="what fills the detections of the detector-based navigators (RunConfig.detector)")
-    p.add_argument("--seeds", type=int, nargs="+", help="override the spec's seeds")
+    p.add_argument("--seeds", type=arg(Seed), nargs="+", help="override the spec's seeds")
     p.add_argument("--variant", action="append", help="only this row (repeatable)")
     p.add_argument("--data-root", help="data root (default $AKGVP_DATA or ./data)")
     p.add_argument("--tracking-uri", help="MLflow tracking URI (default $MLFLOW_TRACKING_URI or sqlite:///mlflow.db)")
@@ -120,7 +122,7 @@ def cmd_figure3_report(args: argparse.Namespace) -> int:
     for path in args.files:
         spec, jobs = load(path, args)
         png, rrd = write_family(spec, jobs, uri, args.runs_root, args.out or Path("reports") / spec.profile, dpi=args.dpi)
-        print(f"wrote {png}; its episodes side by side: rerun {rrd}")
+        print(f"wrote {png}; its episodes side by side: rerun --bind 127.0.0.1 {rrd}")
     return 0
 
 
@@ -144,6 +146,8 @@ def cmd_wall_time(args: argparse.Namespace) -> int:
     from ..io import atomic_write_json
     from .identity import wall_time_record
 
+    if args.since > time.time():
+        raise InputError(None, "--since", "a start in the past (epoch seconds, `date +%s` before the command)", args.since)
     rec = wall_time_record(args.since, args.command)
     try:
         atomic_write_json(args.out, rec)
@@ -163,7 +167,7 @@ def register(sub) -> None:
     r = sub.add_parser("run", help="run every variant x seed of specs (skips FINISHED, resumes killed runs)")
     r.add_argument("files", nargs="+")
     _matrix_args(r)
-    r.add_argument("--jobs", "-j", type=int, default=1, help="parallel runs (process pool size)")
+    r.add_argument("--jobs", "-j", type=arg(Positive), default=1, help="parallel runs (process pool size)")
     r.add_argument("--executor", choices=("local", "ray", "inline"), default="local")
     r.add_argument("--address", help="Ray cluster address (with --executor ray), e.g. ray://head:10001 or auto")
     r.add_argument("--runs-root", type=Path, default=Path("runs"))
@@ -192,11 +196,11 @@ def register(sub) -> None:
     _matrix_args(f)
     f.add_argument("--runs-root", type=Path, default=Path("runs"), help="where `akgvp run` put the run folders (default runs)")
     f.add_argument("--out", type=Path, help="folder of figure3.png / figure3-zeroshot.png (default reports/<profile>)")
-    f.add_argument("--dpi", type=int, default=110, help="PNG resolution (default 110)")
+    f.add_argument("--dpi", type=arg(Positive), default=110, help="PNG resolution (default 110)")
     f.set_defaults(func=cmd_figure3_report)
 
     m = sub.add_parser("wall-time", help="record how long a command took (make demo: reports/demo/make-demo.json)")
-    m.add_argument("--since", type=float, required=True, help="start, epoch seconds (date +%%s)")
+    m.add_argument("--since", type=arg(Epoch), required=True, help="start, epoch seconds (date +%%s), not in the future")
     m.add_argument("--command", default="make demo", help="what was timed")
     m.add_argument("--out", type=Path, required=True, help="JSON file to write")
     m.set_defaults(func=cmd_wall_time)
@@ -204,7 +208,7 @@ def register(sub) -> None:
     w = sub.add_parser("sweep", help="Optuna over a spec's searchable hyperparameters (val SR)")
     w.add_argument("file")
     _matrix_args(w)
-    w.add_argument("--trials", type=int, default=10)
+    w.add_argument("--trials", type=arg(Positive), default=10, help="Optuna trials (default 10)")
     w.add_argument("--storage", help="Optuna storage URL (default sqlite:///optuna.db; an RDB URL for many workers)")
     w.add_argument("--study-name")
     w.add_argument("--runs-root", type=Path, default=Path("runs"))

@@ -20,7 +20,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..io import atomic_write_json
+from ..errors import disk_full, interrupt_on_sigterm, is_disk_full
+from ..io import atomic_write_json, expect_path
 from ..rl.config import RunConfig
 from ..spec import RunJob
 from .artifacts import drop_local_copies
@@ -128,16 +129,28 @@ def execute(item: WorkItem) -> dict[str, float]:
     try:
         tracker.start(item.job)
         metrics = run_one(item.job.cfg, item.run_dir, tracker, item.backend)
-    except BaseException as e:
-        with contextlib.suppress(Exception):  # the run's own error is what must reach the user
-            tracker.client.set_tag(item.run_id, "akgvp.error", f"{type(e).__name__}: {e}"[:5000])
-        tracker.finish("FAILED")
+    except KeyboardInterrupt as e:  # Ctrl-C reaches the workers too: the run is KILLED, and resumes
+        _end(tracker, "KILLED", f"interrupted ({e or 'SIGINT'}): rerun the same command to resume")
         raise
+    except BaseException as e:
+        if is_disk_full(e):  # an errno without a file name: say which run's folder it was writing
+            e = disk_full(getattr(e, "filename", None) or item.run_dir)
+        _end(tracker, "FAILED", f"{type(e).__name__}: {e}")
+        raise e from None
     finally:
         lock.close()
     tracker.finish("FINISHED")
     drop_local_copies(item.run_dir, tracker.client, item.run_id, item.uri)
     return metrics
+
+
+def _end(tracker: RunTracker, status: str, reason: str) -> None:
+    """End the run ``status`` with ``akgvp.error = reason`` (the run's own error is what must
+    reach the user, so a tracking failure here is not raised over it)."""
+    with contextlib.suppress(Exception):
+        tracker.client.set_tag(tracker.run_id, "akgvp.error", reason[:5000])
+    with contextlib.suppress(Exception):
+        tracker.finish(status)
 
 
 @dataclass
@@ -290,7 +303,8 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
              parallel: int = 1, executor: str = "local", address: str | None = None,
              backend: Backend | None = None, show_progress: bool = True) -> list[Outcome]:
     """Run every job not yet FINISHED in MLflow; ``executor`` is ``local`` (one process per run,
-    ``parallel`` at once), ``ray`` (cluster at ``address``; None = a local Ray) or ``inline``.
+    ``parallel`` at once), ``ray`` (the cluster at ``address``) or ``inline``. Ctrl-C or SIGTERM
+    ends the runs in progress KILLED (resumed by the next invocation) and writes the parents.
 
     Each job is claimed (:mod:`akgvp.harness.leases`) right before it starts, so any number of
     runners on one store run each digest once."""
@@ -298,34 +312,62 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
 
     from ..provenance import identify
     from .executors import make_executor
-    from .leases import ClaimTable, claims_path, reap
 
     jobs = [identify(j) for j in jobs]  # the digest covers the data each run reads
-    runs_root = Path(runs_root).resolve()
-    tracking = Tracking(tracking_uri)
+    runs_root = expect_path(runs_root, "--runs-root", "out-dir", "a folder for the run folders").resolve()
+    ex = make_executor(executor, execute, parallel, address)  # first: a refused executor leaves no trace
+    try:
+        return _run_matrix(jobs, runs_root, Tracking(tracking_uri), ex, max(1, (os.cpu_count() or 1) // max(1, parallel)),
+                           backend, show_progress)
+    finally:
+        ex.close()
+
+
+def _run_matrix(jobs: list[RunJob], runs_root: Path, tracking: Tracking, ex, threads: int, backend: Backend | None,
+                show_progress: bool) -> list[Outcome]:
+    from .leases import ClaimTable, claims_path, reap
+
     claims = ClaimTable(claims_path(tracking.uri, runs_root))
     reap(claims, tracking)
     outcomes = [Outcome(job, "", "pending") for job in jobs]
-    threads = max(1, (os.cpu_count() or 1) // max(1, parallel))
 
     def make_item(o: Outcome) -> WorkItem:
         return WorkItem(o.job, o.run_id, o.job.run_dir(runs_root), tracking.uri, backend, threads)
 
     board = _Board(outcomes, runs_root, show_progress)
-    ex = make_executor(executor, execute, parallel, address)
+    interrupt_on_sigterm()
+    stopped = None
     try:
         with board.progress:
             board.update(0)
             _dispatch(outcomes, make_item, ex, tracking, claims, board)
             board.update(0)
+    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: end what runs here, keep it resumable
+        stopped = e
+        raise
     finally:
-        ex.close()
-        for o in outcomes:
-            if o.status == "running":  # interrupted (Ctrl-C): the next runner resumes it
-                claims.release(o.job.digest)
-        claims.close()
-    link_and_summarize(tracking, outcomes)
+        ex.close()  # the workers first, then their runs are marked
+        _wind_down(outcomes, tracking, claims, stopped)
     return outcomes
+
+
+def _wind_down(outcomes: list[Outcome], tracking: Tracking, claims, stopped: BaseException | None) -> None:
+    """On the way out, also when interrupted: the runs still running here end KILLED with the
+    reason (MLflow shows no run RUNNING that nobody runs; the next invocation resumes each), their
+    claims are released, and every row's parent is written (KILLED when its seeds are unfinished)."""
+    from .leases import end_unfinished
+
+    why = f"interrupted ({stopped or 'SIGINT'}) while akgvp run ran it: rerun the same command to resume"
+    for o in outcomes:
+        if o.status == "running":
+            end_unfinished(tracking, o.run_id, "KILLED", why)
+            o.status, o.error = "failed", why
+            claims.release(o.job.digest)
+    claims.close()
+    parents = link_and_summarize(tracking, [o for o in outcomes if o.run_id])
+    if stopped is not None:
+        for parent_id in parents.values():
+            end_unfinished(tracking, parent_id, "KILLED", why)
 
 
 def write_summary(path: str | Path, outcomes: list[Outcome]) -> None:

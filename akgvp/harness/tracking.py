@@ -45,8 +45,33 @@ def table_columns(family: str) -> list[str]:
 
 
 def default_tracking_uri(explicit: str | None = None) -> str:
-    """``explicit``, else ``$MLFLOW_TRACKING_URI``, else ``sqlite:///<cwd>/mlflow.db``."""
-    return explicit or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path('mlflow.db').resolve()}"
+    """``explicit``, else ``$MLFLOW_TRACKING_URI``, else ``sqlite:///<cwd>/mlflow.db``. A local
+    store (sqlite, file) whose folder does not exist is an :class:`~akgvp.errors.InputError`:
+    MLflow would create an empty store there, and every FINISHED run would train again."""
+    uri = explicit or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path('mlflow.db').resolve()}"
+    local = _local_store(uri)
+    if local is not None and not local.parent.is_dir():
+        from ..errors import InputError
+
+        raise InputError(local, _uri_field(explicit), "a tracking store in an existing folder (a typo? MLflow would start an "
+                         "empty store there, and every FINISHED run would train again)", f"{local.parent} is missing")
+    return uri
+
+
+def _uri_field(explicit: str | None) -> str:
+    return "--tracking-uri" if explicit else "$MLFLOW_TRACKING_URI" if os.environ.get("MLFLOW_TRACKING_URI") else "tracking URI"
+
+
+def _local_store(uri: str) -> Path | None:
+    """The database file (sqlite) or folder (file, a bare path) of a local tracking store, else None."""
+    from urllib.parse import unquote, urlparse
+
+    parsed = urlparse(uri)
+    if parsed.scheme == "sqlite":
+        return Path(unquote(uri.removeprefix("sqlite:///"))) if uri.startswith("sqlite:///") else None
+    if parsed.scheme in ("", "file"):
+        return Path(unquote(parsed.path))
+    return None
 
 
 def ui_url(experiment_id: str, base: str = "http://127.0.0.1:5000") -> str:
@@ -120,10 +145,13 @@ class RunTracker:
         self.client.log_artifact(self.run_id, str(path), artifact_path)
 
     def start(self, job: RunJob) -> None:
-        """Mark the run RUNNING and (re)write its params and tags (identical values on resume)."""
+        """Mark the run RUNNING and (re)write its params and tags (identical values on resume);
+        a resumed run's ``akgvp.error`` (why it stopped before) is dropped: it is running again."""
         from mlflow.entities import Param, RunTag
 
         c = self.client
+        if TAG + "error" in c.get_run(self.run_id).data.tags:
+            c.delete_tag(self.run_id, TAG + "error")
         c.update_run(self.run_id, status="RUNNING")
         c.log_batch(self.run_id, params=[Param(k, v) for k, v in run_params(job).items()],
                     tags=[RunTag(k, v) for k, v in provenance_tags(job).items()])
@@ -137,10 +165,17 @@ class Tracking:
     """The matrix's view of MLflow: experiments per family, runs by digest."""
 
     def __init__(self, uri: str | None = None):
+        from mlflow.exceptions import MlflowException
         from mlflow.tracking import MlflowClient
 
         self.uri = default_tracking_uri(uri)
-        self.client = serialized_init(self.uri, lambda: MlflowClient(self.uri))  # migrates a new db
+        try:
+            self.client = serialized_init(self.uri, lambda: MlflowClient(self.uri))  # migrates a new db
+        except MlflowException as e:  # an unknown scheme, an unreachable database
+            from ..errors import InputError
+
+            raise InputError(None, _uri_field(uri), "a tracking URI MLflow reads: sqlite:///FILE.db, http(s)://HOST:PORT, "
+                             "file:///FOLDER, postgresql://..., mysql://...", f"{self.uri} ({str(e).strip().splitlines()[0][:160]})") from None
 
     def experiment_id(self, family: str) -> str:
         name = experiment_name(family)
