@@ -151,6 +151,7 @@ def test_a_failed_run_is_resumed_in_the_same_mlflow_run(setup):
     assert [o.status for o in out] == ["finished", "failed", "finished", "finished"]
     failed_id = out[1].run_id
     assert Tracking(uri).client.get_run(failed_id).info.status == "FAILED"
+    assert "simulated crash" in Tracking(uri).client.get_run(failed_id).data.tags["akgvp.error"]
 
     out = run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
     assert [o.action for o in out] == ["skip", "resume", "skip", "skip"]
@@ -159,6 +160,7 @@ def test_a_failed_run_is_resumed_in_the_same_mlflow_run(setup):
     assert len(runs) == 4 and {r.info.status for r in runs} == {"FINISHED"}
     starts = [line.split()[2] for line in (d / "calls.log").read_text().splitlines()]
     assert starts == ["0", "20"]  # continued from its checkpoint, not restarted
+    assert "akgvp.error" not in Tracking(uri).client.get_run(failed_id).data.tags  # FINISHED now: no stale error
 
 
 def wait_for(condition, timeout: float, poll: float = 0.05) -> bool:
