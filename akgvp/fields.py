@@ -13,7 +13,7 @@ import argparse
 from collections.abc import Callable
 from typing import Annotated, Any
 
-from pydantic import AllowInfNan, Field, Strict, TypeAdapter, ValidationError
+from pydantic import AfterValidator, AllowInfNan, Field, Strict, TypeAdapter, ValidationError
 
 #: An integer field: refuses booleans, text and floats (``total_steps: true`` is not 1).
 Int = Annotated[int, Strict()]
@@ -29,6 +29,18 @@ Index = Annotated[Int, Field(ge=0)]
 Epoch = Annotated[Float, Field(ge=0, le=253402300799)]
 #: A real number > 0 (learning rates, distances).
 PositiveFloat = Annotated[Float, Field(gt=0)]
+
+
+def _known_profile(name: str) -> str:
+    from .profiles import PROFILES
+
+    if name not in PROFILES:
+        raise ValueError(f"one of {sorted(PROFILES)}")
+    return name
+
+
+#: The name of a profile of :data:`akgvp.profiles.PROFILES` (tiny | demo | paper-size | paper).
+ProfileName = Annotated[str, AfterValidator(_known_profile)]
 
 
 def expected(err: dict) -> str:

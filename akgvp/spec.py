@@ -29,7 +29,7 @@ from typing import Any, Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import InputError, from_validation
-from .fields import Float, Seed
+from .fields import Float, ProfileName, Seed
 from .io import read_yaml
 from .profiles import PROFILES
 from .rl.config import RunConfig
@@ -104,7 +104,7 @@ class ExperimentSpec(_Model):
     table: Literal["I", "II", "III", "IV"] = Field(description="Paper table this family reproduces.")
     title: str = Field(description="Table caption.")
     world: Literal["synthetic", "thor", "savn"] = Field("synthetic", description="Which world's scenes.")
-    profile: str = Field("demo", description="World scale: tiny | demo | paper-size.")
+    profile: ProfileName = Field("demo", description="World scale: tiny | demo | paper-size.")
     weights: dict[str, str] = Field(default_factory=lambda: {"clip-rn50": "random-init", "imagenet-rn50": "random-init"}, description="Encoder weights per encoder name: 'random-init', 'pretrained', a tag or a file.")
     seeds: list[Seed] = Field(default_factory=lambda: [0, 1, 2], min_length=1, description="Seeds of every variant (the paper: triplicate); integers 0 ... 2**32 - 1.")
     base: str | None = Field(None, description="RunConfig YAML file (path relative to this spec) every run starts from.")
@@ -118,13 +118,6 @@ class ExperimentSpec(_Model):
     @classmethod
     def _budget_profiles(cls, v: dict) -> dict:
         return _profile_keys(v)
-
-    @field_validator("profile")
-    @classmethod
-    def _known_profile(cls, v: str) -> str:
-        if v not in PROFILES:
-            raise ValueError(f"one of {sorted(PROFILES)}")
-        return v
 
     @field_validator("seeds")
     @classmethod

@@ -13,7 +13,7 @@ from typing import Literal, get_args
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ..envs.config import RewardConfig
-from ..fields import Float, Positive, PositiveFloat, Seed
+from ..fields import Float, Positive, PositiveFloat, ProfileName, Seed
 
 #: What stands where the papers ran a detector (see ``RunConfig.detector``).
 Detector = Literal["oracle", "none", "learned"]
@@ -104,7 +104,7 @@ class RunConfig(_Model):
     """Everything one run needs. ``seed`` is the only source of randomness."""
 
     world: Literal["synthetic", "thor", "savn"] = Field("synthetic", description="Which world's scenes.")
-    profile: str = Field("demo", description="World scale: tiny | demo | paper-size.")
+    profile: ProfileName = Field("demo", description="World scale: tiny | demo | paper-size.")
     data_root: str | None = Field(None, description="Data root (default $AKGVP_DATA or ./data).")
     encoder: EncoderConfig = Field(default_factory=EncoderConfig, description="Aligned encoder.")
     navigator: NavigatorConfig = Field(default_factory=NavigatorConfig, description="Navigator.")
@@ -125,15 +125,6 @@ class RunConfig(_Model):
         if cls is not None:
             self.train.rewards = self.train.rewards.resolved(cls.released_reward)
         return self
-
-    @field_validator("profile")
-    @classmethod
-    def _known_profile(cls, v: str) -> str:
-        from ..profiles import PROFILES
-
-        if v not in PROFILES:
-            raise ValueError(f"one of {sorted(PROFILES)}")
-        return v
 
     def identity(self) -> dict:
         """The run as its identity (canonical JSON-able dict): this config resolved — every
