@@ -44,10 +44,8 @@ def field_path(loc: tuple, prefix: str = "") -> str:
 def from_validation(file: str | Path | None, e, prefix: str = "", model: type | None = None) -> InputError:
     """The :class:`InputError` of a pydantic ``ValidationError`` ``e`` (its first error): the
     field path (after ``prefix``), what the rule asks for in this project's words
-    (:func:`akgvp.fields.expected`) and the value given. With ``model`` (the validated class), an
+    (:func:`expected`) and the value given. With ``model`` (the validated class), an
     unknown key names the fields that exist where it stands."""
-    from .fields import expected
-
     err = e.errors()[0]
     got = err.get("input")
     want = expected(err)
@@ -56,6 +54,43 @@ def from_validation(file: str | Path | None, e, prefix: str = "", model: type | 
         want = f"no field {err['loc'][-1]!r} here (a typo?{f' fields here: {known}' if known else ''})"
         got = err["loc"][-1]
     return InputError(file, field_path(err["loc"], prefix), want, None if isinstance(got, dict | list) else got)
+
+
+def expected(err: dict) -> str:
+    """What a pydantic error dict's rule asks for, in this project's words (the "expected" slot
+    of :class:`InputError`): ``"an integer (true/false is not a number)"``, not
+    ``"Input should be a valid integer"``."""
+    kind, ctx, got = err.get("type", ""), err.get("ctx") or {}, err.get("input")
+    flag = " (true/false is not a number)" if isinstance(got, bool) else ""
+    if kind == "float_type" and isinstance(got, str):
+        flag = " (YAML reads 1e-4 as text: write 1.0e-4)" if _is_float(got) else " (not text)"
+    words = {
+        "int_type": f"an integer{flag}", "int_from_float": "an integer", "float_type": f"a number{flag}",
+        "finite_number": "a finite number", "bool_type": "true or false", "bool_parsing": "true or false",
+        "string_type": "text", "dict_type": "a mapping (key: value)", "list_type": "a list",
+        "tuple_type": "a list", "missing": "a value (this field is required)",
+        "greater_than_equal": f"a number greater than or equal to {ctx.get('ge')}",
+        "greater_than": f"a number greater than {ctx.get('gt')}",
+        "less_than_equal": f"a number less than or equal to {ctx.get('le')}",
+        "less_than": f"a number less than {ctx.get('lt')}",
+        "literal_error": f"one of {ctx.get('expected')}",
+        "string_pattern_mismatch": f"text matching {ctx.get('pattern')}",
+        "string_too_short": f"text of at least {ctx.get('min_length')} character(s)",
+        "too_short": f"at least {ctx.get('min_length')} item(s)",
+        "too_long": f"at most {ctx.get('max_length')} item(s)",
+    }
+    if kind in words:
+        return words[kind]
+    msg = str(err.get("msg", ""))
+    return msg.removeprefix("Value error, ").removeprefix("Input should be ")
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _known_fields(model: type | None, loc: tuple) -> list[str]:

@@ -15,6 +15,8 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, AllowInfNan, Field, Strict, TypeAdapter, ValidationError
 
+from .errors import expected
+
 #: An integer field: refuses booleans, text and floats (``total_steps: true`` is not 1).
 Int = Annotated[int, Strict()]
 #: A real-valued field: an int or a float, finite; refuses booleans and text (``lr: true`` is not 1.0).
@@ -41,43 +43,6 @@ def _known_profile(name: str) -> str:
 
 #: The name of a profile of :data:`akgvp.profiles.PROFILES` (tiny | demo | paper-size | paper).
 ProfileName = Annotated[str, AfterValidator(_known_profile)]
-
-
-def expected(err: dict) -> str:
-    """What a pydantic error dict's rule asks for, in this project's words (the "expected" slot
-    of :class:`~akgvp.errors.InputError`): ``"an integer (true/false is not a number)"``, not
-    ``"Input should be a valid integer"``."""
-    kind, ctx, got = err.get("type", ""), err.get("ctx") or {}, err.get("input")
-    flag = " (true/false is not a number)" if isinstance(got, bool) else ""
-    if kind == "float_type" and isinstance(got, str):
-        flag = " (YAML reads 1e-4 as text: write 1.0e-4)" if _is_float(got) else " (not text)"
-    words = {
-        "int_type": f"an integer{flag}", "int_from_float": "an integer", "float_type": f"a number{flag}",
-        "finite_number": "a finite number", "bool_type": "true or false", "bool_parsing": "true or false",
-        "string_type": "text", "dict_type": "a mapping (key: value)", "list_type": "a list",
-        "tuple_type": "a list", "missing": "a value (this field is required)",
-        "greater_than_equal": f"a number greater than or equal to {ctx.get('ge')}",
-        "greater_than": f"a number greater than {ctx.get('gt')}",
-        "less_than_equal": f"a number less than or equal to {ctx.get('le')}",
-        "less_than": f"a number less than {ctx.get('lt')}",
-        "literal_error": f"one of {ctx.get('expected')}",
-        "string_pattern_mismatch": f"text matching {ctx.get('pattern')}",
-        "string_too_short": f"text of at least {ctx.get('min_length')} character(s)",
-        "too_short": f"at least {ctx.get('min_length')} item(s)",
-        "too_long": f"at most {ctx.get('max_length')} item(s)",
-    }
-    if kind in words:
-        return words[kind]
-    msg = str(err.get("msg", ""))
-    return msg.removeprefix("Value error, ").removeprefix("Input should be ")
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def arg(kind: Any) -> Callable[[str], Any]:
