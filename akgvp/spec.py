@@ -10,7 +10,7 @@ A spec is composed by reference + overrides, never by deep inheritance::
 Every layer is validated by :meth:`RunConfig.model_validate` as it is applied, so an error names
 the spec file and the field path of the layer that broke it (``variants[2].overrides.train.lr``).
 The digest of a run is the SHA-256 of its resolved RunConfig's identity (:meth:`RunConfig.identity`:
-defaults filled in, ``auto`` resolved, canonical JSON); :func:`akgvp.provenance.identify` folds the
+defaults filled in, ``auto`` resolved, canonical JSON); :func:`akgvp.harness.identity.identify` folds the
 content of every file the run reads into it: the identity the runner uses to skip finished runs,
 reuse equal ones and resume killed ones (docs/harness.md, "Run identity").
 """
@@ -180,7 +180,7 @@ def deep_merge(base: dict, override: dict) -> dict:
 def digest(cfg: RunConfig) -> str:
     """SHA-256 hex of the canonical JSON of :meth:`RunConfig.identity` (the config part of a run's
     identity: defaults filled in, ``auto`` resolved; where the data lies and which device computes
-    are left out). :func:`akgvp.provenance.identify` adds the content of the files the run reads."""
+    are left out). :func:`akgvp.harness.identity.identify` adds the content of the files the run reads."""
     blob = json.dumps(cfg.identity(), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()
 

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STEPS = (
     ("akgvp.harness.cli", "load"),
     ("akgvp.harness.runner", "Tracking.__init__"),
-    ("akgvp.harness.runner", "identify"),
+    ("akgvp.harness.identity", "identify"),
     ("akgvp.harness.claims", "decide"),
     ("akgvp.harness.runner", "RunTracker.start"),
     ("akgvp.harness.tracking", "provenance_tags"),

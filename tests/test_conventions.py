@@ -197,8 +197,8 @@ def evaluate_then_fail_once(checkpoint, cfg, out_dir, record=None):
 
 
 def test_a_run_that_failed_after_logging_keeps_its_checkpoint_and_resumes(setup):
+    from akgvp.harness.identity import identify
     from akgvp.harness.runner import Backend
-    from akgvp.provenance import identify
 
     jobs, uri, runs_root = setup
     run_dir = identify(jobs[0]).run_dir(runs_root)

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import pytest
 
+from akgvp.harness.identity import identify
 from akgvp.harness.runner import Backend, run_jobs
 from akgvp.harness.tracking import Tracking, experiment_name
 from akgvp.io import atomic_write_json
-from akgvp.provenance import identify
 from akgvp.rl.evaluate import EvalResult
 from akgvp.rl.train import TrainResult
 from akgvp.spec import check

@@ -16,9 +16,9 @@ import pytest
 from test_harness import FAKE, HERE, SPEC, all_runs, fake_evaluate
 
 from akgvp.errors import InputError
+from akgvp.harness.identity import identify
 from akgvp.harness.runner import Backend, run_jobs
 from akgvp.harness.tracking import Tracking
-from akgvp.provenance import identify
 from akgvp.spec import check
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -281,7 +281,7 @@ def test_a_truncated_savn_hdf5_is_a_clear_error_and_writes_no_feature_store(tmp_
 def test_the_run_identity_covers_graph_features_and_episodes(tiny_built, tmp_path):
     import json
 
-    from akgvp.provenance import data_identity
+    from akgvp.harness.identity import data_identity
 
     root = _shadow(tiny_built, tmp_path / "data", ("graphs", "features", "episodes"))
     (tmp_path / "spec.yaml").write_text(SPEC.replace("profile: tiny", f"profile: tiny\ndefaults: {{data_root: {root}}}"))
@@ -477,7 +477,7 @@ def test_public_clip_maps_with_a_random_text_tower_warn(tmp_path, scene_cli, cap
 def test_deterministic_pins_fp32_and_threads_and_refuses_a_bf16_store(tiny_built, tmp_path):
     import json
 
-    from akgvp.provenance import make_deterministic
+    from akgvp.harness.identity import make_deterministic
 
     root = _shadow(tiny_built, tmp_path / "data", ("features",))
     manifests = sorted(next((root / "synthetic" / "tiny" / "features").iterdir()).glob("*/manifest.json"))

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from test_reliability import _shadow, tiny_built  # noqa: F401  (tiny_built: a fixture)
 
-from akgvp.provenance import identify, run_inputs
+from akgvp.harness.identity import identify, run_inputs
 from akgvp.spec import check
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")

@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 
 from akgvp.harness import tables as T
+from akgvp.harness.identity import identify
 from akgvp.harness.tracking import Tracking
-from akgvp.provenance import identify
 from akgvp.spec import check, expand, with_overrides
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")

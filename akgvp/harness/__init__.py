@@ -5,7 +5,7 @@ Four layers, listed from the ground up; a file imports only files listed before 
 
 1. **Tracking** — the record of runs in MLflow.
    ``metrics.py``: metric names of a final evaluation (``test_SR`` / ``val_SR``), mean ± sample std.
-   ``identity.py``: what a run is and reads: its tags, params and dataset inputs, the git commit.
+   ``identity.py``: what a run is and reads: its identity (digest), tags, params and dataset inputs, the git commit.
    ``tracking.py``: the MLflow store: experiments per family, runs by digest, logging into one run.
    ``parents.py``: one parent run per family x variant (and per sweep study), seeds nested under it.
 2. **Leases** — ``leases.py``: at most one live runner owns a run's digest (the claim table).

@@ -32,7 +32,7 @@ def _matrix_args(p: argparse.ArgumentParser) -> None:
 
 def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJob]]:
     """Check the spec file, apply the command-line switches, expand it into runs."""
-    from ..provenance import identify
+    from .identity import identify
 
     spec, _ = check(path)
     weights = {k: v for k, v in {"clip-rn50": args.weights, "imagenet-rn50": args.imagenet_weights}.items() if v}
@@ -41,7 +41,7 @@ def load(path: str, args: argparse.Namespace) -> tuple[ExperimentSpec, list[RunJ
                           encoder_scale=args.encoder_scale, detector=args.detector, file=path)
     jobs = expand(spec, path)
     if getattr(args, "deterministic", False):
-        from ..provenance import make_deterministic
+        from .identity import make_deterministic
 
         jobs = [make_deterministic(j) for j in jobs]
     return spec, [identify(j) for j in jobs]

@@ -1,17 +1,29 @@
-"""What a run is and what it reads, as MLflow records it: tags, params and dataset inputs.
+"""What a run is and what it reads, as MLflow records it: its identity, tags, params and inputs.
 
+- **Identity** (:func:`identify`, one rule; docs/harness.md, "Run identity"): the run's digest is
+  the SHA-256 of the resolved config (:meth:`akgvp.rl.config.RunConfig.identity`, hashed by
+  :func:`akgvp.spec.digest`) and the content of every file the run reads, listed once by
+  :func:`run_inputs`: the feature store (every scene's manifest: scene digest, array sha256,
+  compute mode fp32 / bf16), the knowledge graphs it opens (manifests with each ``.npz``'s sha256,
+  M, epsilon), every episode list it uses (the list that selects checkpoints, ``val`` or
+  ``val-seen`` for zero-shot, and the evaluation list) and the learned detector's weights file
+  (:func:`data_identity` fingerprints them). A rebuilt graph, re-encoded features, a new episode
+  list or another detector make a new run instead of reusing a stale FINISHED one.
 - **Tags** (:func:`provenance_tags`, akgvp's own under :data:`TAG`): world, weights, profile,
-  digest, the data identity (:mod:`akgvp.provenance`), the commit (:func:`git_commit`), the DVC
-  md5s of the run's inputs, and MLflow's own ``mlflow.source.*`` tags (:func:`source_tags`).
+  digest, the data identity, the compute environment (:mod:`akgvp.provenance`), the commit
+  (:func:`git_commit`), the DVC md5s of the run's inputs, and MLflow's own ``mlflow.source.*``
+  tags (:func:`source_tags`).
 - **Params** (:func:`run_params`): the flattened resolved RunConfig plus the row it belongs to.
-- **Inputs** (:func:`log_run_inputs`): every run logs its episode lists, feature store and graphs
-  with ``MlflowClient.log_inputs`` (the client form of ``mlflow.log_input``): a ``MetaDataset``
-  whose digest is the DVC md5 of the folder when ``dvc.lock`` records it, else :func:`dir_digest`.
+- **Inputs** (:func:`log_run_inputs`): every run logs the files of :func:`run_inputs` with
+  ``MlflowClient.log_inputs`` (the client form of ``mlflow.log_input``): a ``MetaDataset`` whose
+  digest is the DVC md5 of the folder when ``dvc.lock`` records it, else :func:`dir_digest`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import json
 import os
 import re
 import subprocess
@@ -19,8 +31,10 @@ from pathlib import Path
 
 import yaml
 
+from ..machine import cpu_model
+from ..provenance import environment_tags
 from ..rl.config import RunConfig
-from ..spec import RunJob, flatten
+from ..spec import RunJob, deep_merge, digest, flatten
 
 TAG = "akgvp."
 RANDOM_INIT_WARNING = "RANDOM-INIT ENCODER WEIGHTS: not the paper's pretrained encoder; numbers are not comparable to the paper"
@@ -68,8 +82,6 @@ def wall_time_record(since: float, command: str, now: float | None = None) -> di
     import time
     from datetime import UTC, datetime
 
-    from ..provenance import cpu_model
-
     now = time.time() if now is None else now
     iso = lambda t: datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds")  # noqa: E731
     return {"command": command, "started": iso(since), "finished": iso(now), "wall_s": round(now - since, 1),
@@ -89,6 +101,106 @@ def dvc_hashes(lock: str | Path = "dvc.lock") -> dict[str, str]:
                 out[str(o["path"])] = str(o["md5"])
     return out
 
+
+# ---------------------------------------------------------------------------------- identity
+
+def _file_sha(path: Path) -> str:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return "missing"
+
+
+def _folder_manifests(folder: Path, pattern: str) -> dict[str, str]:
+    return {str(p.relative_to(folder)): _file_sha(p) for p in sorted(folder.glob(pattern))} if folder.is_dir() else {}
+
+
+def _json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def run_inputs(cfg: RunConfig) -> dict[str, Path]:
+    """Every file or folder ``cfg``'s run reads, by role: ``features`` (the store), ``graphs``
+    (the folder its navigator opens: ``+det-learned`` with the learned detector, ``zeroshot/``
+    for zero-shot), ``episodes.<split>`` for each list it uses (the validation list that selects
+    checkpoints and the evaluation list) and ``detector`` (the learned detector's weights file)."""
+    from ..envs.episodes import SPLIT_FILES
+    from ..rl.context import encoder_tag, graph_tag, run_paths, validation_split
+
+    paths = run_paths(cfg)
+    try:
+        tag, gtag = encoder_tag(cfg), graph_tag(cfg)
+    except Exception:  # a weights file that does not exist: the run reports it itself
+        tag = gtag = f"{cfg.encoder.name}@{cfg.encoder.weights}"
+    graphs = paths.graphs(gtag)
+    out = {"features": paths.features(tag), "graphs": graphs / "zeroshot" if cfg.train.zero_shot else graphs}
+    for split in sorted({validation_split(cfg), cfg.eval.episodes}):
+        out[f"episodes.{split}"] = Path(paths.episodes) / SPLIT_FILES[split]
+    if cfg.detector == "learned":
+        from ..pretrain.detector import default_detector_weights
+
+        out["detector"] = Path(cfg.detector_weights) if cfg.detector_weights else default_detector_weights(paths.base)
+    return out
+
+
+def data_identity(cfg: RunConfig) -> dict[str, str]:
+    """``{name: value}`` of the data ``cfg`` reads (:func:`run_inputs`; ``"missing"`` where not
+    built yet): ``features`` / ``graphs`` (sha256 over their manifests, which hold their arrays'
+    sha256), ``episodes`` (over every list's bytes), ``detector`` (the weights file's sha256),
+    ``features.compute`` (the scenes' compute modes), ``graph.zones`` and ``graph.epsilon`` (from
+    the graph manifest)."""
+    inputs = run_inputs(cfg)
+    store, gdir = inputs["features"], inputs["graphs"]
+    feats = _folder_manifests(store, "*/manifest.json") | _folder_manifests(store, "manifest.json")
+    compute = sorted({str(_json(store / k).get("compute", "?")) for k in feats if k != "manifest.json"})
+    cont = _json(gdir / "continuous" / "manifest.json")
+    eps = {k.removeprefix("episodes."): _file_sha(v) for k, v in inputs.items() if k.startswith("episodes.")}
+
+    def h(d: dict) -> str:
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest() if d else "missing"
+
+    out = {"features": h(feats), "features.compute": ",".join(compute) or "missing", "graphs": h(_folder_manifests(gdir, "*/manifest.json")),
+           "graph.zones": str(cont.get("zones", "missing")), "graph.epsilon": str(cont.get("epsilon", "missing")),
+           "episodes": h(eps) if any(v != "missing" for v in eps.values()) else "missing"}
+    if "detector" in inputs:
+        out["detector"] = _file_sha(inputs["detector"])
+    return out
+
+
+def identify(job: RunJob) -> RunJob:
+    """``job`` (a :class:`~akgvp.spec.RunJob`) with its digest covering the data it reads:
+    sha256 of the RunConfig digest and :func:`data_identity` (the run's MLflow identity and folder).
+    Idempotent: computed from ``job.cfg``, not from ``job.digest``."""
+    data = data_identity(job.cfg)
+    blob = json.dumps({"config": digest(job.cfg), "data": data}, sort_keys=True)
+    return dataclasses.replace(job, digest=hashlib.sha256(blob.encode()).hexdigest())
+
+
+#: What ``--deterministic`` pins in every run, so a rerun gives the same numbers: fp32 navigator compute, one intra-op thread.
+DETERMINISTIC = {"train": {"bf16": False, "threads": 1}, "eval": {"bf16": False}}
+
+
+def make_deterministic(job: RunJob) -> RunJob:
+    """``job`` under the ``deterministic`` setting: :data:`DETERMINISTIC` applied to its RunConfig
+    (digest recomputed), and its feature store required to be fp32-computed (``akgvp features
+    build --deterministic``); a bf16 store is an :class:`~akgvp.errors.InputError` naming it."""
+    from ..errors import InputError
+    from ..rl.context import encoder_tag, run_paths
+
+    cfg = RunConfig.model_validate(deep_merge(job.cfg.model_dump(mode="json"), DETERMINISTIC))
+    compute = data_identity(cfg)["features.compute"]
+    if compute not in ("fp32", "missing") and not compute.startswith("precomputed"):
+        store = run_paths(cfg).features(encoder_tag(cfg))
+        raise InputError(store, "compute", "features computed in fp32 under --deterministic "
+                         "(rebuild them with `akgvp features build --deterministic`)", compute)
+    return dataclasses.replace(job, cfg=cfg, digest=digest(cfg))
+
+
+# -------------------------------------------------------------------------------------- tags
 
 def tag_key(text: str) -> str:
     """``text`` with the characters MLflow refuses in keys replaced by ``_`` (``@`` in tags)."""
@@ -141,9 +253,6 @@ def provenance_tags(job: RunJob) -> dict[str, str]:
 def _identity_tags(job: RunJob) -> dict[str, str]:
     """The config digest, the data the run reads (graph M / epsilon from its manifest, features'
     compute mode, digests) and the compute environment (:mod:`akgvp.provenance`)."""
-    from ..provenance import data_identity, environment_tags
-    from ..spec import digest
-
     data = data_identity(job.cfg)
     return {"config_digest": digest(job.cfg), **{f"data.{k}": v for k, v in data.items()},
             "graph.zones": data["graph.zones"], "graph.epsilon": data["graph.epsilon"], **environment_tags(job.cfg)}
@@ -151,8 +260,7 @@ def _identity_tags(job: RunJob) -> dict[str, str]:
 
 def input_paths(cfg: RunConfig) -> dict[str, Path]:
     """The data a run reads, by role: the episode folder and every input of
-    :func:`akgvp.provenance.run_inputs` (the one list the run identity hashes)."""
-    from ..provenance import run_inputs
+    :func:`run_inputs` (the one list the run identity hashes)."""
     from ..rl.context import run_paths
 
     return {"episodes": run_paths(cfg).episodes, **run_inputs(cfg)}

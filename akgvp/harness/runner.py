@@ -310,8 +310,8 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
     runners on one store run each digest once."""
     import os
 
-    from ..provenance import identify
     from .executors import make_executor
+    from .identity import identify
 
     jobs = [identify(j) for j in jobs]  # the digest covers the data each run reads
     runs_root = expect_path(runs_root, "--runs-root", "out-dir", "a folder for the run folders").resolve()

@@ -57,13 +57,13 @@ def ref_cell(ref: list | None) -> str:
 
 
 def load_runs(uri: str, spec: ExperimentSpec, jobs: list[RunJob]) -> pd.DataFrame:
-    """FINISHED runs whose digest (data included, :func:`akgvp.provenance.identify`) is one of
+    """FINISHED runs whose digest (data included, :func:`akgvp.harness.identity.identify`) is one of
     ``jobs``: the spec's family first, then a run of another family with the same digest (the
     runner reused it; column ``reused_from`` names that family)."""
     import mlflow
 
-    from ..provenance import identify
     from ..spec import FAMILIES
+    from .identity import identify
 
     mlflow.set_tracking_uri(uri)
     col = f"tags.{TAG}digest"

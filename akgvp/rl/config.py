@@ -3,7 +3,7 @@ training, evaluation. Experiment specs (:mod:`akgvp.spec`) expand into these.
 
 The knowledge graph (M zones, epsilon of eq. 3) is not part of a RunConfig: it is a data artifact
 built ahead by ``akgvp graph build --zones --epsilon``; a run reads it, and its M and epsilon are
-logged from the artifact's manifest (:func:`akgvp.provenance.data_identity`), so MLflow says what
+logged from the artifact's manifest (:func:`akgvp.harness.identity.data_identity`), so MLflow says what
 the run used."""
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ ENCODER_SCALES: tuple[str, ...] = get_args(EncoderScale)
 
 #: RunConfig fields that say where a run's data lies or which device computes it, not what the
 #: run is; ``detector_weights`` names a file whose content is identified instead
-#: (:func:`akgvp.provenance.data_identity`). Left out of :meth:`RunConfig.identity`.
+#: (:func:`akgvp.harness.identity.data_identity`). Left out of :meth:`RunConfig.identity`.
 NOT_IDENTITY: dict = {"data_root": True, "detector_weights": True, "train": {"device"}}
 
 
