@@ -1,7 +1,6 @@
 """``akgvp run --executor ray`` against a Ray cluster this test starts with ``--node-ip-address
-127.0.0.1`` (its own temp dir and ports; stopped by its process group, never ``ray stop``).
-Ray's servers still listen on every interface, which is why akgvp itself never starts one
-(tests/test_runner_reliability.py)."""
+127.0.0.1`` (its own temp dir and ports; stopped by its process group, never ``ray stop``). The
+Ray akgvp starts itself without ``--address`` is tests/test_runner_reliability.py's."""
 
 from __future__ import annotations
 

@@ -85,14 +85,53 @@ def test_a_full_disk_in_a_worker_names_the_runs_folder(setup):  # noqa: F811
     assert "disk space" in Tracking(uri).client.get_run(out[0].run_id).data.tags["akgvp.error"]
 
 
-def test_akgvp_never_starts_a_local_ray(setup):  # noqa: F811
-    """A local Ray listens on every interface (its GCS, raylet and workers ignore
-    node_ip_address): refused before anything starts, so nothing of it listens anywhere."""
+LOCAL_RAY = """
+import json, sys
+import psutil
+from akgvp.spec import check
+from akgvp.harness import executors
+from akgvp.harness.runner import run_jobs
+from test_harness import FAKE
+
+seen = set()
+start = executors.RayExecutor.start
+
+def start_and_look(self, key, item):  # every Ray process is up once the first run is handed over
+    start(self, key, item)
+    self.ray.get(self.ray.remote(lambda: 0).remote())
+    for p in [psutil.Process(), *psutil.Process().children(recursive=True)]:
+        try:
+            seen.update(f"{{c.laddr.ip}} {{p.name()}}" for c in p.net_connections("tcp") if c.status == psutil.CONN_LISTEN)
+        except psutil.Error:
+            pass
+
+executors.RayExecutor.start = start_and_look
+_, jobs = check({spec!r})
+out = run_jobs(jobs[:1], runs_root={runs!r}, tracking_uri={uri!r}, executor="ray", backend=FAKE, show_progress=False)
+print(json.dumps({{"status": [o.status for o in out], "listening": sorted(seen)}}))
+"""
+
+
+@pytest.mark.slow
+def test_a_local_ray_listens_on_loopback_only(setup):  # noqa: F811
+    """``--executor ray`` without ``--address`` starts a Ray of this machine: its GCS, raylet,
+    dashboard agent, workers and the driver listen on 127.0.0.1 (Ray's default is every
+    interface), and the run finishes on it."""
+    import ipaddress
+    import json
+
     jobs, uri, runs_root = setup
-    with pytest.raises(InputError) as e:
-        run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="ray", show_progress=False)
-    assert e.value.field == "--address" and "every network interface" in e.value.got
-    assert all_runs(uri) == []  # refused before a run was created
+    script = LOCAL_RAY.format(spec=str(runs_root.parent / "spec.yaml"), runs=str(runs_root), uri=uri)
+    env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")}
+    env |= {"PYTHONPATH": os.pathsep.join([str(HERE), env.get("PYTHONPATH", "")]), "RAY_USAGE_STATS_ENABLED": "0"}
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(script)], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["status"] == ["finished"]
+    names = {s.split(" ", 1)[1] for s in out["listening"]}
+    assert {"gcs_server", "raylet"} <= names, out["listening"]
+    outside = [s for s in out["listening"] if not ipaddress.ip_address(s.split(" ")[0].removeprefix("::ffff:")).is_loopback]
+    assert not outside, outside
 
 
 @pytest.mark.parametrize("uri,expected", [

@@ -169,7 +169,7 @@ def register(sub) -> None:
     _matrix_args(r)
     r.add_argument("--jobs", "-j", type=arg(Positive), default=1, help="parallel runs (process pool size)")
     r.add_argument("--executor", choices=("local", "ray", "inline"), default="local")
-    r.add_argument("--address", help="Ray cluster address (with --executor ray), e.g. ray://head:10001 or auto")
+    r.add_argument("--address", help="Ray cluster address (with --executor ray), e.g. ray://head:10001 or auto; default $RAY_ADDRESS, else a Ray of this machine on 127.0.0.1")
     r.add_argument("--runs-root", type=Path, default=Path("runs"))
     r.add_argument("--summary", type=Path, help="write a JSON summary of all runs here (atomic)")
     r.add_argument("--no-progress", action="store_true")

@@ -11,12 +11,14 @@ is reported with its exit status — it ends only its own run, never the others.
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import multiprocessing as mp
+import os
 import signal
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ..errors import portable
+from ..errors import InputError, portable
 
 
 class WorkerDied(RuntimeError):
@@ -189,26 +191,31 @@ class InlineExecutor:
         pass
 
 
-class RayExecutor:
-    """One Ray task per run (``num_cpus=1``); Ray schedules them on the cluster at ``address``.
+#: Ray's own switch (read when ``ray`` is imported) for whether this machine may be one node of a
+#: cluster; ``0`` makes a local Ray take 127.0.0.1 as its node address, and Ray's servers bind
+#: loopback only when that is their node address.
+RAY_CLUSTER_SWITCH = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
-    There is no local Ray: one started here would listen on every network interface (Ray's GCS,
-    raylet, dashboard agent and workers bind 0.0.0.0 whatever ``node_ip_address`` says), and
-    everything akgvp starts listens on 127.0.0.1 only, so a missing ``address`` is an
-    :class:`~akgvp.errors.InputError` before anything starts (``--executor local`` runs the same
-    runs on this machine; a cluster is one its owner started, docs/harness.md)."""
+
+class RayExecutor:
+    """One Ray task per run (``num_cpus=1``); Ray schedules them on the cluster at ``address``
+    (or ``$RAY_ADDRESS``), else on a Ray it starts on this machine, listening on 127.0.0.1 only.
+
+    Ray turns a node address of 127.0.0.1 into the machine's network address unless
+    :data:`RAY_CLUSTER_SWITCH` is 0 when it is imported, and then its GCS, raylet, dashboard
+    agent and workers listen on every interface; so the local Ray is started with the switch at 0
+    and without the dashboard, and one whose node address is not loopback anyway (``ray`` was
+    imported earlier with the switch on) is shut down at once and refused."""
 
     def __init__(self, fn: Callable, address: str | None):
-        if not address:
-            from ..errors import InputError
+        address = address or os.environ.get("RAY_ADDRESS")
+        if address:
+            import ray
 
-            raise InputError(None, "--address", "the address of a Ray cluster you started (`ray start --head` on a trusted "
-                             "network, docs/harness.md 'On several machines'), or --executor local for this machine",
-                             "none: a local Ray would listen on every network interface, so akgvp starts none")
-        import ray
-
-        ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=True)  # runs' progress lines reach the driver's log
-        self.ray, self.remote, self.refs = ray, ray.remote(num_cpus=1)(fn), {}
+            ray.init(address=address, ignore_reinit_error=True, include_dashboard=False, log_to_driver=True)  # runs' progress lines reach the driver's log
+        else:
+            ray = _local_ray()
+        self.ray, self.remote, self.refs, self.local = ray, ray.remote(num_cpus=1)(fn), {}, not address
 
     def free(self) -> int:
         return 1 << 30
@@ -236,6 +243,24 @@ class RayExecutor:
         for r in self.refs:
             self.ray.cancel(r, force=True)
         self.refs.clear()
+        if self.local:  # the Ray started here ends with the runs
+            self.ray.shutdown()
+
+
+def _local_ray():
+    """``ray``, initialised as a Ray of this machine alone whose servers listen on 127.0.0.1."""
+    os.environ.setdefault(RAY_CLUSTER_SWITCH, "0")
+    import ray
+
+    ray.init(_node_ip_address="127.0.0.1", include_dashboard=False, dashboard_host="127.0.0.1", ignore_reinit_error=True,
+             log_to_driver=True)
+    node = ray.util.get_node_ip_address()
+    if not ipaddress.ip_address(node).is_loopback:
+        ray.shutdown()
+        raise InputError(None, "--address", f"a Ray cluster's address, or {RAY_CLUSTER_SWITCH}=0 in the environment "
+                         "before ray is imported (a local Ray then listens on 127.0.0.1 only)",
+                         f"none, and a local Ray would listen on {node}")
+    return ray
 
 
 def make_executor(kind: str, fn: Callable, parallel: int, address: str | None):
