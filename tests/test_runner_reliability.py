@@ -62,7 +62,8 @@ def test_an_interrupted_run_ends_killed_with_its_parent_and_resumes(setup, tmp_p
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + (signal.SIGINT if how == "ctrl-c" else signal.SIGTERM), err[-2000:]
     runs, parents = all_runs(uri), all_runs(uri, parents=True)
-    assert [r.info.status for r in runs] == ["KILLED"] and "interrupted" in runs[0].data.tags["akgvp.error"]
+    why = f"interrupted ({'SIGINT' if how == 'ctrl-c' else 'SIGTERM'})"  # a bare Ctrl-C's message is empty
+    assert [r.info.status for r in runs] == ["KILLED"] and why in runs[0].data.tags["akgvp.error"], runs[0].data.tags["akgvp.error"]
     assert [p.info.status for p in parents] == ["KILLED"] and runs[0].data.tags["mlflow.parentRunId"] == parents[0].info.run_id
     gate.touch()
     again = _runner(tmp_path, uri, runs_root, {})

@@ -130,7 +130,7 @@ def execute(item: WorkItem) -> dict[str, float]:
         tracker.start(item.job)
         metrics = run_one(item.job.cfg, item.run_dir, tracker, item.backend)
     except KeyboardInterrupt as e:  # Ctrl-C reaches the workers too: the run is KILLED, and resumes
-        _end(tracker, "KILLED", f"interrupted ({e or 'SIGINT'}): rerun the same command to resume")
+        _end(tracker, "KILLED", f"interrupted ({str(e) or 'SIGINT'}): rerun the same command to resume")
         raise
     except BaseException as e:
         if is_disk_full(e):  # an errno without a file name: say which run's folder it was writing
@@ -357,7 +357,7 @@ def _wind_down(outcomes: list[Outcome], tracking: Tracking, claims, stopped: Bas
     claims are released, and every row's parent is written (KILLED when its seeds are unfinished)."""
     from .leases import end_unfinished
 
-    why = f"interrupted ({stopped or 'SIGINT'}) while akgvp run ran it: rerun the same command to resume"
+    why = f"interrupted ({str(stopped) or 'SIGINT'}) while akgvp run ran it: rerun the same command to resume"
     for o in outcomes:
         if o.status == "running":
             end_unfinished(tracking, o.run_id, "KILLED", why)
