@@ -169,6 +169,16 @@ def atomic_write_json(path: str | Path, obj: object) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True) + "\n").encode())
 
 
+def json_or_empty(path: str | Path) -> dict:
+    """The JSON object in ``path``, or ``{}`` when the file is missing, unreadable, not JSON or
+    not an object (for manifests that may not have been written yet; :func:`read_json` refuses)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
 def read_json(path: str | Path, what: str, kind: type = dict):
     """Read JSON from ``path``; a missing file, bad JSON or a top level that is not ``kind`` is an
     :class:`~akgvp.errors.InputError` naming the file (``what`` says what the file should be)."""

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import yaml
 
+from ..io import json_or_empty
 from ..machine import cpu_model
 from ..provenance import environment_tags
 from ..rl.config import RunConfig
@@ -115,14 +116,6 @@ def _folder_manifests(folder: Path, pattern: str) -> dict[str, str]:
     return {str(p.relative_to(folder)): _file_sha(p) for p in sorted(folder.glob(pattern))} if folder.is_dir() else {}
 
 
-def _json(path: Path) -> dict:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
-
-
 def run_inputs(cfg: RunConfig) -> dict[str, Path]:
     """Every file or folder ``cfg``'s run reads, by role: ``features`` (the store), ``graphs``
     (the folder its navigator opens: ``+det-learned`` with the learned detector, ``zeroshot/``
@@ -156,8 +149,8 @@ def data_identity(cfg: RunConfig) -> dict[str, str]:
     inputs = run_inputs(cfg)
     store, gdir = inputs["features"], inputs["graphs"]
     feats = _folder_manifests(store, "*/manifest.json") | _folder_manifests(store, "manifest.json")
-    compute = sorted({str(_json(store / k).get("compute", "?")) for k in feats if k != "manifest.json"})
-    cont = _json(gdir / "continuous" / "manifest.json")
+    compute = sorted({str(json_or_empty(store / k).get("compute", "?")) for k in feats if k != "manifest.json"})
+    cont = json_or_empty(gdir / "continuous" / "manifest.json")
     eps = {k.removeprefix("episodes."): _file_sha(v) for k, v in inputs.items() if k.startswith("episodes.")}
 
     def h(d: dict) -> str:

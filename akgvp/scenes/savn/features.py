@@ -8,13 +8,12 @@ store's image array ``(N, 2048, 7, 7)`` float16 without re-encoding.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ...errors import InputError
-from ...io import expect_path
+from ...io import expect_path, json_or_empty
 from ..contract import Scene
 from .format import parse_state, read_hdf5
 
@@ -81,7 +80,7 @@ def write_feature_store(world, folders: dict[str, Path], encoder, store_dir: str
     for scene in track(world.scenes, "savn features", unit="scene", enabled=progress):
         out = store_dir / scene.name
         key = store.scene_key(encoder, scene)
-        old = _manifest(out / store.MANIFEST)
+        old = json_or_empty(out / store.MANIFEST)
         if all(old.get(k) == v for k, v in key.items()) and (out / store.IMAGE).is_file():
             status[scene.name] = "up-to-date"
             continue
@@ -96,11 +95,3 @@ def write_feature_store(world, folders: dict[str, Path], encoder, store_dir: str
         status[scene.name] = "written"
     store.write_objects(encoder, store_dir)  # the store's manifest last: complete only now
     return status
-
-
-def _manifest(file: Path) -> dict:
-    try:
-        m = json.loads(file.read_text())
-    except (OSError, ValueError):
-        return {}
-    return m if isinstance(m, dict) else {}
