@@ -5,7 +5,7 @@
 # The real thing:
 #   dvc exp run -S profile=paper-size -S world=thor -S "scenes_cmd=scenes collect --backend thor" \
 #               -S weights=openai -S imagenet_weights=IMAGENET1K_V2
-profile: tiny
+profile: demo
 world: synthetic
 scenes_cmd: scenes build            # how the world's scenes are made (synthetic: build; thor: collect)
 weights: inworld                    # CLIP RN50: inworld (stage pretrain@clip) | random-init | openai | a weights file
@@ -14,7 +14,7 @@ imagenet_weights: inworld           # ImageNet RN50: inworld (stage pretrain@ima
 # RN50 costs ~45 min of a 2-core CPU per encoder to encode the demo world (benchmarks/features.py)
 # and far more to pre-train; `-S encoder_scale=full -S tag_suffix=` for the paper's RN50.
 encoder_scale: tiny                 # tiny | full | auto (the profile's)
-tag_suffix: -tiny                   # encoder-tag suffix matching encoder_scale: "-tiny" (tiny) | "" (full)
+tag_suffix: "-tiny"                 # encoder-tag suffix matching encoder_scale: "-tiny" (tiny) | "" (full)
 detector: learned                   # what reports goal objects to every Done gate and detection row: learned (stage pretrain@detector) | oracle (ground truth) | none
 zones: auto                         # M of the knowledge graphs; auto = the profile's (8; tiny: 4, its rooms are small)
 jobs: 2                             # runs in parallel (process pool)
