@@ -434,12 +434,14 @@ def _column(root: str, title: str) -> rrb.Container:
 
 
 def blueprint(items: Sequence[RecordItem]) -> rrb.Blueprint:
-    """One tab per episode; inside, one column per label (side by side when comparing)."""
+    """One tab per episode; inside, one column per label (side by side when comparing). The time
+    panel opens on the ``step`` timeline at its end (following), so a recording opens on whole
+    episodes: the full trajectory and each episode's action histogram (paper Fig. 3's panel)."""
     tabs = []
     for ep in dict.fromkeys(i.episode for i in items):
         cols = [_column(i.root, i.label) for i in items if i.episode == ep]
         tabs.append(rrb.Horizontal(*cols, name=f"episode {ep}"))
-    return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=False)
+    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline="step", play_state="following"), collapse_panels=False)
 
 
 def write_recording(path: str | Path, items: Sequence[RecordItem], *, jpeg_quality: int = 75,
