@@ -152,3 +152,37 @@ def log_tables_to_parents(tracking, jobs: list[RunJob], files: list[Path]) -> in
                     tracking.client.log_artifact(found[0].info.run_id, str(f), "tables")
             n += 1
     return n
+
+
+def nesting_problems(tracking) -> list[str]:
+    """What breaks "one parent per seed run, in its own experiment" in the akgvp experiments of
+    ``tracking``'s store: a run that is neither a parent nor nested, a ``mlflow.parentRunId`` that
+    names no run, another experiment's run or a run that is not a parent, a parent name that
+    appears twice in one experiment, and a parent with no run of its own nor a reused one. Empty
+    when every seed and trial shows under exactly one expandable parent in the MLflow UI."""
+    from mlflow.entities import ViewType
+
+    problems = []
+    for exp in tracking.client.search_experiments(filter_string="name LIKE 'akgvp-%'"):
+        runs = tracking.client.search_runs([exp.experiment_id], run_view_type=ViewType.ACTIVE_ONLY, max_results=50000)
+        by_id = {r.info.run_id: r for r in runs}
+        parents = {rid for rid, r in by_id.items() if r.data.tags.get(TAG + "role") == "parent"}
+        children: dict[str, int] = dict.fromkeys(parents, 0)
+        for rid, r in by_id.items():
+            if rid in parents:
+                continue
+            up = r.data.tags.get(PARENT_TAG)
+            where = f"{exp.name}: run {r.info.run_name} ({rid})"
+            if up is None:
+                problems.append(f"{where} has no parent")
+            elif up not in by_id:
+                problems.append(f"{where}: parent {up} is not a run of this experiment")
+            elif up not in parents:
+                problems.append(f"{where}: parent {up} is not a parent run")
+            else:
+                children[up] += 1
+        names = [by_id[p].info.run_name for p in parents]
+        problems += [f"{exp.name}: {n!r} is {names.count(n)} parents" for n in sorted(set(names)) if names.count(n) > 1]
+        problems += [f"{exp.name}: parent {by_id[p].info.run_name} ({p}) has no runs" for p, n in children.items()
+                     if n == 0 and not by_id[p].data.tags.get(TAG + "reused_runs")]
+    return sorted(problems)
