@@ -54,6 +54,7 @@ class SearchParam(_Model):
     high: float | None = Field(None, description="Upper bound (float/int).")
     log: bool = Field(False, description="Sample on a log scale (float/int).")
     choices: list[Any] | None = Field(None, description="Values of a categorical parameter.")
+    relative: bool = Field(False, description="'low' and 'high' are factors of the value the trial's resolved RunConfig holds at 'path' (the profile's budget included), so one range centres on each profile's own budget (float only).")
 
     @model_validator(mode="after")
     def _bounds(self) -> SearchParam:
@@ -62,6 +63,8 @@ class SearchParam(_Model):
                 raise ValueError("a categorical parameter needs non-empty 'choices'")
         elif self.low is None or self.high is None or self.low >= self.high:
             raise ValueError("a float/int parameter needs 'low' < 'high'")
+        if self.relative and (self.kind != "float" or self.low <= 0):
+            raise ValueError("a relative parameter is a float with factors 0 < 'low' < 'high'")
         return self
 
 

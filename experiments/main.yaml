@@ -71,11 +71,15 @@ variants:
     overrides: {navigator: {name: akgvp-ci, options: {done_gate: true}}, detector: oracle}
 # akgvp sweep: tuned on val SR, pruned on the intermediate val SR. M zones and epsilon are not
 # listed: the graph artifact is built ahead by `akgvp graph build --zones --epsilon`, not per run.
+# lr and the entropy bonus are searched around the profile's own budget (relative: factors of the
+# resolved value): 1e-5..1e-3 and 1e-3..0.05 at the released 1e-4 / 0.01 (paper-size), 1e-4..1e-2
+# around the demo's 1e-3; around the tiny budget's 1e-2 / 0.05, where a fixed 1e-5..1e-3 left two
+# trials' policies where they started (identical validation curves).
 sweep:
   variant: AKGVP (Base)
   objective: SR
   intermediate: val_SR
   params:
     - {path: navigator.options.dropout, kind: float, low: 0.0, high: 0.5}
-    - {path: train.lr, kind: float, low: 1.0e-5, high: 1.0e-3, log: true}
-    - {path: train.entropy_coef, kind: float, low: 1.0e-3, high: 0.05, log: true}
+    - {path: train.lr, kind: float, low: 0.1, high: 10.0, log: true, relative: true}
+    - {path: train.entropy_coef, kind: float, low: 0.1, high: 5.0, log: true, relative: true}

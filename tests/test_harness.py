@@ -309,6 +309,30 @@ def test_cli_sweep_without_params_is_an_input_error(setup, tmp_path: Path, capsy
     assert "sweep.params: expected at least one searchable hyperparameter" in capsys.readouterr().err
 
 
+
+def test_a_relative_range_is_searched_around_the_profiles_own_value(setup, tmp_path: Path):
+    """``relative: true``: low / high are factors of the resolved value (SPEC's tiny budget keeps
+    the RunConfig's lr 1e-4, so 0.5x .. 2x is 5e-5 .. 2e-4); an int or a path without a number is
+    refused, naming the field."""
+    from akgvp.errors import InputError
+    from akgvp.harness.sweep import sweep
+    from akgvp.spec import load_spec
+
+    _, uri, runs_root = setup
+    rel = SWEEP.replace("low: 1.0e-6, high: 1.0e-2, log: true}", "low: 0.5, high: 2.0, log: true, relative: true}")
+    (tmp_path / "rel.yaml").write_text(SPEC + rel)
+    study = sweep(load_spec(tmp_path / "rel.yaml"), tmp_path / "rel.yaml", 4, storage=f"sqlite:///{tmp_path / 'optuna.db'}",
+                  tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+    lrs = [t.params["train.lr"] for t in study.trials]
+    assert len(set(lrs)) == 4 and all(5e-5 <= lr <= 2e-4 for lr in lrs), lrs
+    with pytest.raises(Exception, match="relative parameter is a float"):
+        (tmp_path / "bad.yaml").write_text(SPEC + SWEEP.replace("high: 12}", "high: 12, relative: true}"))
+        load_spec(tmp_path / "bad.yaml")
+    (tmp_path / "nopath.yaml").write_text(SPEC + rel.replace("path: train.lr,", "path: train.nothing,"))
+    with pytest.raises(InputError, match=r"sweep.params\[train.nothing\].relative"):
+        sweep(load_spec(tmp_path / "nopath.yaml"), tmp_path / "nopath.yaml", 1, storage=f"sqlite:///{tmp_path / 'o2.db'}",
+              tracking_uri=uri, runs_root=runs_root, backend=Backend(sweep_train, sweep_evaluate))
+
 TINY_ROWS = {"experiments/main.yaml": "AKGVP (CI)", "experiments/zeroshot.yaml": "AKGVP (Base)",
              "ablations/pretraining.yaml": "CLIP, frozen", "ablations/components.yaml": "f_img + f_obj"}
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import InputError
 from ..rl.config import RunConfig
 from ..spec import ExperimentSpec, RunJob, SearchParam, deep_merge, digest, resolve, slug
 from .artifacts import drop_local_copies
@@ -26,13 +27,30 @@ def default_storage(explicit: str | None = None) -> str:
     return explicit or f"sqlite:///{Path('optuna.db').resolve()}"
 
 
-def suggest(trial, p: SearchParam):
-    """One value of ``p`` from the trial (Optuna distributions by kind)."""
+def value_at(cfg: RunConfig, path: str):
+    """The value of ``cfg`` at the dotted ``path`` (``"train.lr"``); None where it holds none."""
+    cur = cfg.model_dump(mode="json")
+    for part in path.split("."):
+        if not isinstance(cur, dict) or part not in cur:
+            return None
+        cur = cur[part]
+    return cur
+
+
+def suggest(trial, p: SearchParam, base: RunConfig | None = None, file: str | Path | None = None):
+    """One value of ``p`` from the trial (Optuna distributions by kind); a relative range is
+    ``low`` .. ``high`` times ``base``'s value at ``p.path`` (``file``: the spec, named in errors)."""
     if p.kind == "categorical":
         return trial.suggest_categorical(p.path, p.choices)
     if p.kind == "int":
         return trial.suggest_int(p.path, int(p.low), int(p.high), log=p.log)
-    return trial.suggest_float(p.path, p.low, p.high, log=p.log)
+    low, high = p.low, p.high
+    if p.relative:
+        ref = None if base is None else value_at(base, p.path)
+        if not isinstance(ref, int | float) or isinstance(ref, bool) or ref <= 0:
+            raise InputError(file, f"sweep.params[{p.path}].relative", "a path whose resolved value is a number > 0", ref)
+        low, high = low * ref, high * ref
+    return trial.suggest_float(p.path, low, high, log=p.log)
 
 
 def nested(path: str, value) -> dict:
@@ -101,7 +119,7 @@ def _objective(spec: ExperimentSpec, spec_path: Path, tracking: Tracking, runs_r
     base = resolve(spec, spec_path, variant, spec.seeds[0])
 
     def objective(trial) -> float:
-        cfg = trial_config(base, {p.path: suggest(trial, p) for p in spec.sweep.params})
+        cfg = trial_config(base, {p.path: suggest(trial, p, base, spec_path) for p in spec.sweep.params})
         d = digest(cfg)
         job = RunJob(f"{spec.family}-sweep", spec.table, f"{name} trial {trial.number}", cfg.seed, cfg, d)
         action, run_id = tracking.claim(job)
