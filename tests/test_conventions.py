@@ -149,6 +149,29 @@ def test_parent_per_variant_holds_mean_and_std_of_its_nested_seeds(setup):
     assert again["Table I | Beta"].data.metrics["test_SR_mean"] == pytest.approx(0.55)
 
 
+
+def test_the_nesting_check_finds_a_loose_a_misplaced_and_a_doubled_parent(setup):
+    """nesting_problems: nothing on what the runner nests; each way a seed run can show outside
+    exactly one parent of its own experiment is named."""
+    from akgvp.harness.parents import PARENT_TAG, nesting_problems
+
+    jobs, uri, runs_root = setup
+    run_jobs(jobs, runs_root=runs_root, tracking_uri=uri, executor="inline", backend=FAKE, show_progress=False)
+    t = Tracking(uri)
+    assert nesting_problems(t) == []
+    seeds = all_runs(uri)
+    other = t.client.create_run(t.experiment_id("zeroshot"), run_name="elsewhere", tags={"akgvp.role": "parent"})
+    t.client.set_tag(seeds[0].info.run_id, PARENT_TAG, other.info.run_id)  # a parent in another experiment
+    t.client.delete_tag(seeds[1].info.run_id, PARENT_TAG)  # loose
+    t.client.set_tag(seeds[2].info.run_id, PARENT_TAG, seeds[3].info.run_id)  # under a seed run
+    t.client.create_run(t.experiment_id("main"), run_name="Table I | Beta", tags={"akgvp.role": "parent"})  # twice
+    problems = nesting_problems(t)
+    assert [p for p in problems if seeds[0].info.run_id in p and "not a run of this experiment" in p]
+    assert [p for p in problems if seeds[1].info.run_id in p and "has no parent" in p]
+    assert [p for p in problems if seeds[2].info.run_id in p and "is not a parent run" in p]
+    assert "akgvp-main: 'Table I | Beta' is 2 parents" in problems
+    assert any("parent elsewhere" in p and "has no runs" in p for p in problems)
+
 def duplicates(run_dir: Path, client, run_id: str) -> set[str]:
     """Files of ``run_dir`` whose bytes are also a file of the run's (local) MLflow artifact store."""
     from urllib.parse import unquote, urlparse
@@ -315,14 +338,17 @@ def left_start(scene, start: int, actions: str) -> bool:
 
 
 @pytest.mark.slow
-def test_the_smoke_pipelines_table_i_rows_differ_its_figure3_agents_move_and_runs_keep_one_copy(tiny_pipeline_data, tmp_path: Path,
-                                                                                                empty_db: Path):
+def test_the_smoke_pipelines_rows_differ_its_agents_move_its_sweep_trials_differ_and_runs_nest_once(tiny_pipeline_data, tmp_path: Path,
+                                                                                                    empty_db: Path):
     """Table I at seed 0 as `dvc exp run -S profile=tiny` runs it (params.yaml's weights, scale and
     detector; the specs' tiny budget), the real train/evaluate: no two rows take the same actions
     on every episode (the tiny profile once left the policies near uniform, so rows had
     byte-identical episodes.csv), at least one of Figure 3's navigators leaves its start cell in
     Figure 3's episodes (once all twelve panels stayed there), and each FINISHED run keeps no
-    local copy of what MLflow holds; its weights-only best checkpoint is found through the pointer."""
+    local copy of what MLflow holds; its weights-only best checkpoint is found through the pointer.
+    Then two trials of Table I's sweep on the same defaults: their validation curves (SR, SPL, DTS
+    at each validation) differ (once two trials drew identical curves), and every seed and trial
+    run is nested under exactly one parent of its own experiment."""
     import itertools
 
     import pandas as pd
@@ -330,7 +356,9 @@ def test_the_smoke_pipelines_table_i_rows_differ_its_figure3_agents_move_and_run
 
     from akgvp.harness.artifacts import KEPT
     from akgvp.harness.figure3_report import FIGURE3_ROWS
+    from akgvp.harness.parents import nesting_problems
     from akgvp.harness.recordings import record_episodes
+    from akgvp.harness.sweep import sweep
     from akgvp.rl.checkpoint import load_checkpoint, resolve_checkpoint
     from akgvp.rl.context import run_paths
     from akgvp.scenes.world import World
@@ -373,6 +401,13 @@ def test_the_smoke_pipelines_table_i_rows_differ_its_figure3_agents_move_and_run
     printed = subprocess.run([shutil.which("rerun") or str(Path(sys.executable).with_name("rerun")), "rrd", "print", rrd],
                              capture_output=True, text=True, check=True).stdout
     assert all(f"ep{e:04d}/" in printed for e in (0, 8, 16)), printed[:500]
+    sweep(spec, rel, 2, storage=f"sqlite:///{tmp_path / 'optuna.db'}", tracking_uri=t.uri, runs_root=tmp_path / "runs")
+    trials = [r for r in t.client.search_runs([t.experiment_id("main-sweep")]) if r.data.tags.get("akgvp.role") != "parent"]
+    curves = [[[(m.step, m.value) for m in t.client.get_metric_history(r.info.run_id, k)] for k in ("val_SR", "val_SPL", "val_DTS")]
+              for r in trials]
+    assert len(trials) == 2 and all(len(c[0]) == 2 for c in curves), curves  # validations at 150 and 300 steps
+    assert curves[0] != curves[1], f"two sweep trials with identical validation curves: {curves[0]}"
+    assert not nesting_problems(t), nesting_problems(t)
 
 
 def test_map_labels_do_not_overlap_and_the_target_keeps_its_label():
