@@ -30,7 +30,7 @@ chromium --headless=new --no-sandbox --disable-quic --no-first-run --disable-bac
     --disable-sync --enable-unsafe-swiftshader --use-angle=swiftshader --hide-scrollbars --remote-debugging-address=127.0.0.1 \
     --remote-debugging-port=9222 --user-data-dir="$(mktemp -d)" about:blank > /tmp/rerun-screenshot-chrome.log 2>&1 &
 chrome=$!
-trap 'kill $files $viewer $chrome; pkill -P $viewer 2>/dev/null || true' EXIT
+trap 'pkill -P $viewer 2>/dev/null; kill $files $viewer $chrome' EXIT  # the viewer's own child first: once its parent is gone it has none
 sleep 3
 link=$(python -c "import sys, urllib.parse as u; print(u.quote('http://127.0.0.1:8765/' + sys.argv[1], safe=''))" "$(basename "$rrd")")
 CDP_WAIT=60 CDP_SIZE=1800x1100 python "$here/mlflow_cdp.py" "http://127.0.0.1:9093/?url=$link" "$here/rerun-web-histogram.png"
