@@ -55,6 +55,7 @@ class SearchParam(_Model):
     high: Float | None = Field(None, description="Upper bound (float/int).")
     log: bool = Field(False, description="Sample on a log scale (float/int).")
     choices: list[Any] | None = Field(None, description="Values of a categorical parameter.")
+    relative: bool = Field(False, description="'low' and 'high' are factors of the value the trial's resolved RunConfig holds at 'path' (the profile's budget included), so one range centres on each profile's own budget (float only).")
 
     @model_validator(mode="after")
     def _bounds(self) -> SearchParam:
@@ -63,6 +64,8 @@ class SearchParam(_Model):
                 raise ValueError("non-empty 'choices' for a categorical parameter")
         elif self.low is None or self.high is None or self.low >= self.high:
             raise ValueError("'low' < 'high' for a float/int parameter")
+        if self.relative and (self.kind != "float" or self.low <= 0):
+            raise ValueError("a float with factors 0 < 'low' < 'high' for a relative parameter")
         return self
 
 
