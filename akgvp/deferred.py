@@ -33,6 +33,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .replay import ReplayLinear
+
 
 class _TapedLinear(torch.autograd.Function):
     """``y = [x, tail] W^T + b`` (``tail`` optional, concatenated on the last dim); backward
@@ -84,12 +86,13 @@ class _SlotGrad(torch.autograd.Function):
         return grad, None
 
 
-class DeferredLinear(nn.Linear):
+class DeferredLinear(ReplayLinear):
     """``nn.Linear`` whose weight gradient (and, with ``defer_input``, its input's gradient) can
     be batched over a rollout (module docstring).
 
     ``x (..., in) -> (..., out)``. Inside :func:`deferred_weight_grads` the weight and bias get
-    their gradient only at :func:`flush`.
+    their gradient only at :func:`flush`. With a :class:`~akgvp.replay.Recording` attached it is
+    a :class:`~akgvp.replay.ReplayLinear` (the learner that recomputes its rollout batched).
     """
 
     tape: list | None = None
@@ -103,8 +106,8 @@ class DeferredLinear(nn.Linear):
         """The input is ``x`` or ``[x, tail]`` concatenated on the last dim, ``(..., in)``; with
         ``defer_input`` x's gradient is the deferred one (an LSTM cell's ``(x, h)``: h's gradient
         is needed by the step before)."""
-        if self.tape is None or not torch.is_grad_enabled():
-            return super().forward(x if tail is None else torch.cat([x, tail], -1))
+        if self.tape is None or not torch.is_grad_enabled() or self.recording is not None:
+            return super().forward(x, tail)
         slot = None
         if self.defer_input and x.requires_grad:
             slot = _InputSlot(x)

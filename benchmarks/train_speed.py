@@ -1,9 +1,19 @@
 """Training and evaluation speed of AKGVP-Base at the demo's and the paper's shapes, next to a
-matmul roof probe and the speed targets the project set itself, all from one run.
+matmul roof probe, all from one run; with ``--ab TREE`` against another checkout of the code,
+measured alternately, and the acceptance figures of the rollout-recomputing learner.
 
     .venv/bin/python benchmarks/train_speed.py                      # both shapes, all layouts
     .venv/bin/python benchmarks/train_speed.py --shapes paper --layouts 1x1 --device cuda
     .venv/bin/python benchmarks/train_speed.py --compete            # with a competing process
+    .venv/bin/python benchmarks/train_speed.py --ab /work/wt-fa8b9a3 --repeats 2   # A/B + acceptance
+
+``--ab TREE``: every figure (training 1x1 and 2run, evaluation at batch 64, both shapes) is taken
+in a fresh process, once with the ``akgvp`` package of TREE (e.g. ``git worktree add TREE
+fa8b9a3``) and once with this checkout's, in alternating order, ``--repeats`` times; each process
+probes the one-thread fp32 matmul roof right before it measures. It prints the medians, the
+ratio new / TREE, the share of the roof (by the GFLOP per env step of one forward, backward and
+Adam step, FlopCounterMode on the taped learner, i.e. the work the learning itself needs) and
+each acceptance target with pass / FAIL.
 
 Shapes: ``demo`` = the demo's tiny-scale CLIP features (f_img 512x2x2) and rollout 10;
 ``paper`` = f_img 2048x7x7 and rollout 30. Both: f_obj 1024, M=8 zone graphs of 1024-d nodes,
@@ -21,8 +31,10 @@ evaluation env-steps/s at batch 64. Print ``uptime`` beside the figures: the mac
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import time
@@ -55,7 +67,6 @@ from akgvp.seeding import rng  # noqa: E402
 
 #: (f_img channels, f_img side, rollout) of each shape set.
 SHAPES = {"demo": (512, 2, 10), "paper": (2048, 7, 30)}
-TARGETS = {"demo": 2000.0, "paper": 1000.0, "eval": 5000.0, "scaling": 1.6}
 
 
 class RandomStore:
@@ -104,10 +115,11 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def gflop_per_step(shape: str, envs: int) -> float:
-    """fp32 GFLOP of one env step of training (forward, backward, Adam), by FlopCounterMode."""
+def gflop_per_step(shape: str, envs: int, taped: bool = True) -> float:
+    """fp32 GFLOP of one env step of training, by FlopCounterMode: with ``taped`` the work the
+    learning needs (one forward, one backward, Adam); else what the default learner computes."""
     world, builder, nav = setup(shape)
-    learner = Learner(run_cfg(shape, envs, False), world, builder, nav, nav, SharedAdam(nav.parameters()))
+    learner = Learner(run_cfg(shape, envs, False), world, builder, nav, nav, SharedAdam(nav.parameters()), taped=taped)
     learner.start_chunk(0)
     with FlopCounterMode(display=False) as fc:
         n = learner.update()
@@ -255,28 +267,109 @@ def measure_shape(shape: str, args, device: torch.device) -> dict:
 
 
 def summary(results: dict) -> None:
-    """The speed targets beside the measured figures."""
-    print("\nspeed targets                     measured      target")
+    """The acceptance figures one checkout gives alone (``--ab`` adds the ratios against another)."""
+    print("\nacceptance figures of this checkout alone      measured   target")
     for shape in ("demo", "paper"):
         if shape not in results:
             continue
-        tr = results[shape]["train"]
-        best = max(tr, key=tr.get)
-        pct = results[shape]["roof_pct"][best]
-        print(f"  train {shape:5s} shapes, best {best:9s} {tr[best]:7.0f}/s   >= {TARGETS[shape]:.0f}/s"
-              + (f" (or >= {'40% of the bf16' if 'bf16' in best else '60% of the fp32'} roof: {pct:.0f}%)" if shape == "paper" else ""))
-        one = [v for k, v in tr.items() if k.startswith("1x1 fp32")]
-        for k in ("1x2 fp32", "2x1 fp32", "2run fp32"):
-            if one and k in tr:
-                print(f"    {k} / 1x1 fp32 = {tr[k] / one[0]:.2f}x   >= {TARGETS['scaling']}x")
-        ev = results[shape].get("eval", {})
-        if ev:
-            e = max(ev, key=ev.get)
-            print(f"  eval  {shape:5s} shapes, batch 64, {e}: {ev[e]:7.0f}/s   >= {TARGETS['eval']:.0f}/s")
+        tr, pct = results[shape]["train"], results[shape]["roof_pct"]
+        if "1x1 fp32" in tr:
+            print(f"  {shape:5s} 1x1 fp32 share of the fp32 roof       {pct['1x1 fp32']:5.0f}%   >= {ACCEPT[shape]['roof']:g}%")
+            for k in ("1x2 fp32", "2x1 fp32", "2run fp32"):
+                if k in tr:
+                    print(f"  {shape:5s} {k} / 1x1 fp32                 {tr[k] / tr['1x1 fp32']:5.2f}x" + (f"   >= {ACCEPT['2run']:g}x" if k == "2run fp32" else ""))
+    print("  (the speed-ups over another checkout and the evaluation comparison: --ab TREE)")
 
+
+#: Acceptance of the rollout-recomputing learner (1x1 against TREE, share of the roof, 2run / 1x1).
+ACCEPT = {"demo": {"ratio": 1.8, "roof": 70.0}, "paper": {"ratio": 1.3, "roof": 80.0}, "2run": 1.8, "eval": 1.0}
+#: Training steps per A/B measurement (paper shapes: x3, the longer rollout).
+AB_STEPS = 3200
+
+
+def measure_one(kind: str, shape: str, steps: int, episodes: int, envs: int) -> dict:
+    """One A/B figure in this process (``--measure``): the roof probe, then ``kind`` = ``1x1`` |
+    ``2run`` (training) or ``eval`` (batch 64, one thread)."""
+    torch.set_num_threads(1)
+    roof = matmul_gflops(torch.float32, torch.device("cpu"))
+    if kind == "1x1":
+        value = train_one_process(shape, envs, steps, False, 1, torch.device("cpu"))[0]
+    elif kind == "2run":
+        value = train_side_by_side(shape, envs, steps, False, 2)
+    else:
+        value = eval_speed(shape, 64, episodes, 1, torch.device("cpu"))[0]
+    roof_after = matmul_gflops(torch.float32, torch.device("cpu"))
+    return {"value": value, "roof": roof, "roof_after": roof_after, "load": os.getloadavg()[0]}
+
+
+def _run_measure(tree: Path, kind: str, shape: str, args) -> dict:
+    """:func:`measure_one` in a fresh process whose ``akgvp`` is the one of ``tree``."""
+    steps = args.ab_steps * (3 if shape == "paper" else 1)
+    cmd = [sys.executable, __file__, "--measure", kind, shape, str(steps), str(args.eval_episodes), str(args.envs)]
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def ab(args) -> None:
+    """The A/B of ``--ab``: alternate TREE and this checkout per figure, print medians, ratios,
+    roof shares and the acceptance."""
+    trees = {"old": Path(args.ab).resolve(), "new": Path(__file__).resolve().parents[1]}
+    print(f"A/B: old = {trees['old']} ({_commit(trees['old'])}), new = {trees['new']} ({_commit(trees['new'])}); "
+          f"{args.repeats} alternating repeat(s) per figure, each in a fresh process", flush=True)
+    figures = [(kind, shape) for shape in args.shapes for kind in ("1x1", "2run", "eval")]
+    res: dict = {f: {"old": [], "new": []} for f in figures}
+    for r in range(args.repeats):
+        for f in figures:
+            for side in ("old", "new") if r % 2 == 0 else ("new", "old"):
+                m = _run_measure(trees[side], *f, args)
+                res[f][side].append(m)
+                print(f"  [{r + 1}] {f[1]:5s} {f[0]:4s} {side}: {m['value']:7.0f} env-steps/s   roof {m['roof']:.0f} / {m['roof_after']:.0f} "
+                      f"GFLOP/s   load {m['load']:.1f}", flush=True)
+    gflop = {shape: gflop_per_step(shape, args.envs) for shape in args.shapes}
+    ab_table(res, gflop, args)
+
+
+def _commit(tree: Path) -> str:
+    out = subprocess.run(["git", "-C", str(tree), "log", "-1", "--format=%h"], capture_output=True, text=True)
+    dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True).stdout
+    return out.stdout.strip() + ("+dirty" if dirty.strip() else "")
+
+
+def _med(ms: list[dict], key: str = "value") -> float:
+    return statistics.median(m[key] for m in ms)
+
+
+def ab_table(res: dict, gflop: dict, args) -> None:
+    """Medians, spreads, ratios, roof shares and the acceptance lines."""
+    print("\nfigure            old (median, range)        new (median, range)       new/old   new % of roof (its process's probe)")
+    for (kind, shape), sides in res.items():
+        old, new = sides["old"], sides["new"]
+        pct = [100 * m["value"] * gflop[shape] / (m["roof"] * (2 if kind == "2run" else 1)) for m in new]
+        share = "" if kind == "eval" else f"{statistics.median(pct):4.0f}% ({min(pct):.0f}-{max(pct):.0f})"
+        print(f"  {shape:5s} {kind:4s}   {_med(old):7.0f} ({min(m['value'] for m in old):.0f}-{max(m['value'] for m in old):.0f})"
+              f"      {_med(new):7.0f} ({min(m['value'] for m in new):.0f}-{max(m['value'] for m in new):.0f})"
+              f"      {_med(new) / _med(old):5.2f}x   {share}")
+    print("  GFLOP per env step (one forward, backward, Adam): " + ", ".join(f"{s} {g:.4f}" for s, g in gflop.items()))
+    print("\nacceptance                                   measured     target   result")
+    for shape in args.shapes:
+        one, two, ev = res[("1x1", shape)], res[("2run", shape)], res[("eval", shape)]
+        ratio = _med(one["new"]) / _med(one["old"])
+        roof = statistics.median(100 * m["value"] * gflop[shape] / m["roof"] for m in one["new"])
+        scale = _med(two["new"]) / _med(one["new"])
+        ev_ratio = _med(ev["new"]) / _med(ev["old"])
+        for name, got, target, unit in ((f"{shape} 1x1 new / old", ratio, ACCEPT[shape]["ratio"], "x"),
+                                        (f"{shape} 1x1 share of the fp32 roof", roof, ACCEPT[shape]["roof"], "%"),
+                                        (f"{shape} 2run / 1x1 (new)", scale, ACCEPT["2run"], "x"),
+                                        (f"{shape} eval batch 64 new / old", ev_ratio, ACCEPT["eval"], "x")):
+            print(f"  {name:42s} {got:7.2f}{unit:1s}   >= {target:g}{unit:1s}   {'pass' if got >= target else 'FAIL'}")
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--measure":  # one A/B figure, in the process ab() spawned
+        kind, shape, steps, episodes, envs = sys.argv[2:7]
+        print(json.dumps(measure_one(kind, shape, int(steps), int(episodes), int(envs))))
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--shapes", nargs="+", choices=tuple(SHAPES), default=list(SHAPES))
     ap.add_argument("--layouts", nargs="+", default=["1x1", "1x2", "2x1", "2run"],
@@ -289,15 +382,29 @@ def main() -> None:
                     help="evaluation episodes (with few, the batch runs mostly part-empty at the end of the list)")
     ap.add_argument("--device", default="cpu", help="auto | cpu | cuda[:N] (2-worker layouts: CPU only)")
     ap.add_argument("--compete", action="store_true", help="run a competing CPU-bound process during the measurements")
+    ap.add_argument("--ab", metavar="TREE", help="A/B against the akgvp package of the checkout TREE (module docstring)")
+    ap.add_argument("--repeats", type=int, default=2, help="--ab: alternating repeats of each figure")
+    ap.add_argument("--ab-steps", type=int, default=AB_STEPS, help="--ab: training env steps per figure (paper shapes: x3)")
     args = ap.parse_args()
     bad = [x for x in args.layouts if not re.fullmatch(r"[1-9]\d*x[1-9]\d*|[1-9]\d*run", x)]
     if bad:
         ap.error(f"--layouts: expected WORKERSxTHREADS (e.g. 2x1) or Nrun (e.g. 2run), got {bad}")
+    if args.ab is not None and not (Path(args.ab) / "akgvp" / "__init__.py").is_file():
+        ap.error(f"--ab: expected a checkout of the code (a folder holding akgvp/__init__.py), got {args.ab!r}")
     device = resolve_device(args.device, "--device")
     print(f"CPU {cpu_model()}; uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}; "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, device {device}, "
           f"load avg {os.getloadavg()[0]:.1f}" + (torch.cuda.get_device_name(device) if device.type == "cuda" else ""))
+    if args.ab is not None:
+        comp = competitor() if args.compete else None
+        try:
+            ab(args)
+        finally:
+            if comp is not None:
+                comp.kill()
+        print(f"uptime at the end: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
+        return
     args.roof = {}
     for t in sorted({_layout(x)[1] for x in args.layouts}):
         torch.set_num_threads(t)

@@ -91,6 +91,29 @@ def test_resume_ends_where_an_uninterrupted_run_ends(data_root, tmp_path):
     assert _same_state(load_checkpoint(full.best_checkpoint)["model"], load_checkpoint(resumed.best_checkpoint)["model"])
 
 
+def test_a_2k_step_run_gives_the_metrics_of_the_taped_learner(data_root, tmp_path, monkeypatch):
+    """The learner that acts without autograd and recomputes each rollout batched ends a 2k-step
+    run (64 updates) with the curves, validation and test metrics of back-propagating through the
+    acting pass (``taped=True``, the learner before that change), within float tolerance."""
+    import functools
+
+    import akgvp.rl.train as train_module
+
+    cfg = _cfg(data_root, total_steps=2048, checkpoint_every=512, val_every=1024)
+    new = train(cfg, tmp_path / "new")
+    monkeypatch.setattr(train_module, "Learner", functools.partial(Learner, taped=True))
+    old = train(cfg, tmp_path / "old")
+    assert len(new.curves) == len(old.curves) == 4
+    for a, b in zip(old.curves, new.curves, strict=True):
+        assert a.keys() == b.keys()
+        for k in a.keys() - {"steps_per_s"}:
+            assert b[k] == pytest.approx(a[k], rel=1e-4, abs=1e-6), k
+    wa, wb = load_checkpoint(old.last_checkpoint)["model"], load_checkpoint(new.last_checkpoint)["model"]
+    assert all(torch.allclose(wa[k], wb[k], rtol=1e-4, atol=1e-6) for k in wa)
+    ma, mb = (evaluate(r.best_checkpoint, cfg, tmp_path / f"e{i}").metrics for i, r in enumerate((old, new)))
+    assert mb == pytest.approx(ma, rel=1e-6)
+
+
 def test_best_checkpoint_is_chosen_on_val(data_root, tmp_path):
     res = train(_cfg(data_root), tmp_path / "run")
     vals = [p for p in res.curves if "val_SR" in p]

@@ -29,6 +29,16 @@ class GraphAdaptation(nn.Module):
             return _move_rows(nodes, self.lam, zone, observed, update)
         return _MoveRows.apply(nodes, self.lam, zone, observed, update)
 
+    def sequence(self, adapted: list[Tensor], moved_from: Tensor, zone: Tensor, observed: Tensor, update: Tensor,
+                 keep: Tensor) -> Tensor:
+        """The adapted nodes of every step of a rollout, ``(T, B, M, D)``, as a function of lambda:
+        their values are the acting pass's (``adapted``: T tensors ``(B, M, D)``, the output of
+        :meth:`forward` at each step), the backward is eq. 4's through all T steps
+        (:class:`_AdaptedSequence`). Per step ``(T, B, ...)``: ``moved_from (T, B, D)`` the moved
+        node before the move, ``zone``, ``observed``, ``update`` as in :meth:`forward`, ``keep``
+        False where the step started an episode (its nodes were reset to the initial graph)."""
+        return _AdaptedSequence.apply(self.lam, moved_from, zone, observed, update, keep, *adapted)
+
 
 def eq4_formula(lam: Tensor, nodes: Tensor, zone: Tensor, observed: Tensor, update: Tensor) -> Tensor:
     """Eq. 4 over every node as written (one-hot ``I_ZC``): the reference of :class:`_MoveRows`."""
@@ -79,3 +89,29 @@ class _MoveRows(torch.autograd.Function):
             grad_obs = torch.zeros(g.shape[0], g.shape[2], dtype=g.dtype, device=g.device)
             grad_obs[rows] = g_moved * lam
         return grad_nodes, grad_lam, None, grad_obs, None
+
+
+class _AdaptedSequence(torch.autograd.Function):
+    """:meth:`GraphAdaptation.sequence`. Backward, from ``G (T, B, M, D)`` = dL/d(nodes of step
+    t): the same formulas as :class:`_MoveRows` at each step, backwards in time, the gradient
+    reaching step t's nodes through the later steps carried along and cut where ``keep`` is False."""
+
+    @staticmethod
+    def forward(ctx, lam, moved_from, zone, observed, update, keep, *adapted):
+        ctx.save_for_backward(lam, moved_from, zone, observed, update, keep)
+        return torch.stack(adapted)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        lam, moved_from, zone, observed, update, keep = ctx.saved_tensors
+        grad_lam, carry = torch.zeros((), dtype=grad.dtype, device=grad.device), None
+        for t in reversed(range(grad.shape[0])):
+            g = grad[t].clone() if carry is None else grad[t] + carry
+            rows = update[t].nonzero().squeeze(1)
+            z = zone[t, rows]
+            g_moved = g[rows, z]
+            grad_lam = grad_lam + ((g_moved * observed[t, rows]).sum(-1) - (g_moved * moved_from[t, rows]).sum(-1)).sum()
+            if t:
+                g[rows, z] = g_moved * (1 - lam)
+                carry = g.mul_(keep[t].to(g.dtype).view(-1, 1, 1))
+        return (grad_lam.reshape(lam.shape).to(lam.dtype), None, None, None, None, None, *([None] * grad.shape[0]))

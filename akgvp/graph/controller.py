@@ -16,6 +16,7 @@ from torch import Tensor, nn
 
 from ..constants import ROOM_TYPES
 from ..errors import InputError
+from ..replay import Recorded
 from .adapt import GraphAdaptation
 from .artifact import KnowledgeGraph
 from .gcn import GCN, normalized_adjacency
@@ -37,7 +38,7 @@ def stack_graphs(graphs: Mapping[str, KnowledgeGraph]) -> tuple[np.ndarray, np.n
     return nodes, edges
 
 
-class HighLevelController(nn.Module):
+class HighLevelController(Recorded, nn.Module):
     """AKGVP's high-level controller over continuous zone graphs.
 
     - ``Z_T``: the node of the *initial* graph with the highest cosine similarity to f_obj(g)
@@ -55,7 +56,9 @@ class HighLevelController(nn.Module):
     controller does not compute one.)
 
     The ``nodes`` state keeps its autograd history so lambda is trained through the steps of a
-    rollout; detach the state between rollouts like any recurrent state.
+    rollout; detach the state between rollouts like any recurrent state. While acting
+    (:mod:`akgvp.replay`) each step is recorded, so the learner's recompute gets f_gra of the whole
+    rollout from :meth:`sequence` in one pass.
     """
 
     kind = "continuous"
@@ -108,12 +111,32 @@ class HighLevelController(nn.Module):
         """One step: ``observed (B, D)`` f_(x_t,z_t), ``has_object (B,)`` bool ->
         ``f_gra (B, D)``, the new state, info ``current_zone, subgoal_zone, target_zone (B,)``
         long."""
-        nodes, rt, zt = state["nodes"], state["room_type"], state["target_zone"]
+        if self.replaying:  # a step-by-step recompute: computed here again
+            self.take(observed.shape[0])
+        nodes_in, rt, zt = state["nodes"], state["room_type"], state["target_zone"]
         has = has_object.bool()
-        zc = torch.where(has, self.nearest_zone(nodes, observed), state["current_zone"])
-        nodes = self.adapt(nodes, zc, observed.to(nodes.dtype), has)
+        zc = torch.where(has, self.nearest_zone(nodes_in, observed), state["current_zone"])
+        observed = observed.to(nodes_in.dtype)
+        nodes = self.adapt(nodes_in, zc, observed, has)
         zs = self.next_hop[rt, zc, zt]
+        if self.acting:
+            self.record(zc, has, observed, nodes_in, nodes, rt, zs)
         f_gra = self.gcn.node_output(nodes, self.adj_hat[rt].to(nodes.dtype), zs)
         new_state = {"nodes": nodes, "room_type": rt, "target_zone": zt, "current_zone": zc}
         info = {"current_zone": zc, "subgoal_zone": zs, "target_zone": zt}
         return f_gra, new_state, info
+
+    def sequence(self, keep: Tensor) -> Tensor:
+        """f_gra ``(T*B, D)`` at every step of the rollout being replayed (time-major rows), with
+        gradients for lambda (through eq. 4 over the steps) and the GCN; ``keep (T, B)`` bool is
+        False where a step started an episode (its graph was reset)."""
+        if not self.replaying:
+            raise RuntimeError("HighLevelController.sequence replays an acting pass: call it inside Recording.replaying")
+        items = self.take(keep.numel())
+        zc, has, observed, rt, zs = (torch.stack([it[k] for it in items]) for k in (0, 1, 2, 5, 6))
+        b = keep.shape[1]
+        rows = torch.arange(b, device=zc.device)
+        moved_from = torch.stack([it[3][rows, it[0]] for it in items])
+        nodes = self.adapt.sequence([it[4] for it in items], moved_from, zc, observed, has, keep)
+        rt, zs = rt.view(-1), zs.view(-1)
+        return self.gcn.node_output(nodes.view(-1, *nodes.shape[2:]), self.adj_hat[rt].to(nodes.dtype), zs)

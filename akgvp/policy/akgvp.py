@@ -16,9 +16,19 @@ from typing import Literal
 
 import torch
 from pydantic import Field
-from torch import Tensor, nn
+from torch import Tensor
 
-from .base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ..replay import is_replaying
+from .base import (
+    InputDims,
+    Navigator,
+    NavigatorOptions,
+    NavOutput,
+    Obs,
+    State,
+    register_navigator,
+    rollout_rows,
+)
 from .common import (
     ACT_EMBED,
     DROPOUT,
@@ -27,13 +37,14 @@ from .common import (
     RELEASED_REWARD,
     ActionEmbedding,
     ActionInput,
+    Dropout,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
+    RandomKeep,
     VectorEmbedding,
     counterfactual,
     done_gate,
-    random_keep,
     tde_logits,
     tde_scale,
     tile,
@@ -124,7 +135,7 @@ class AKGVPBase(Navigator):
             ch += ACT_EMBED
         if ch == 0:
             raise ValueError("akgvp: all four inputs are switched off")
-        self.img_dropout = nn.Dropout(opts.dropout)
+        self.img_dropout = Dropout(opts.dropout)
         self.fusion = PointwiseFusion(ch, IMG_REDUCED, opts.dropout, dims.img_size)
         self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
 
@@ -157,16 +168,35 @@ class AKGVPBase(Navigator):
             maps["act"] = tile(self.act(obs), side)
         return maps
 
+    def _train_maps(self, maps: dict[str, Tensor], rows: int, device: torch.device) -> dict[str, Tensor]:
+        """The maps as training feeds them to the fusion (Base: unchanged)."""
+        return maps
+
+    def _fuse(self, maps: dict[str, Tensor]) -> Tensor:
+        """Dropout on the image map, concatenation, fusion: ``(R, 64 side^2)`` for R rows."""
+        parts = [self.img_dropout(maps["img"]) if k == "img" else maps[k] for k in ("img", "obj", "gra", "act") if k in maps]
+        return self.fusion(torch.cat(parts, 1))
+
     def _decide(self, maps: dict[str, Tensor], state: State) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Fusion + LSTM: ``(logits (B, 6), value (B,), h, c)``."""
-        parts = [self.img_dropout(maps["img"]) if k == "img" else maps[k] for k in ("img", "obj", "gra", "act") if k in maps]
-        x = self.fusion(torch.cat(parts, 1))
-        return self.core(x, state["h"], state["c"])
+        return self.core(self._fuse(maps), state["h"], state["c"])
 
     def step(self, obs: Obs, state: State) -> NavOutput:
         f_gra, hl_state, info = self._high_level(obs, state)
-        logits, value, h, c = self._decide(self._maps(obs, f_gra), state)
+        logits, value, h, c = self._decide(self._train_maps(self._maps(obs, f_gra), obs.batch_size, obs.target.device), state)
         return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state}, info or None)
+
+    def sequence(self, steps: list[Obs], state: State | None) -> tuple[Tensor, Tensor]:
+        """The rollout being replayed, batched: the high-level controller's f_gra of every step
+        (eq. 4 stays a recurrence over the steps), the maps, the fusion and the heads over all
+        T*B rows at once, the LSTM's recurrence replayed (:meth:`LSTMStack.sequence`)."""
+        if not is_replaying(self.core.lstm):
+            return super().sequence(steps, state)
+        obs, keep = rollout_rows(steps)
+        f_gra = None if self.controller is None else self.controller.sequence(keep)
+        maps = self._train_maps(self._maps(obs, f_gra), obs.batch_size, obs.target.device)
+        logits, value = self.core.sequence(self._fuse(maps), keep)
+        return self._gate(logits, obs).view(*keep.shape, -1), value.view(keep.shape)
 
     def _gate(self, logits: Tensor, obs: Obs) -> Tensor:
         return done_gate(logits, obs, hard=self.opts.hard_done_mask) if self.opts.done_gate else logits
@@ -203,6 +233,7 @@ class AKGVPCI(AKGVPBase):
         super().__init__(dims, opts, graphs=graphs, controller=controller)
         alpha, self.prior_source = resolve_priors(priors, train_world if train_world is not None else world, train_scenes)
         self.register_buffer("priors", alpha)
+        self.zero_obs = RandomKeep(opts.train_zero_p)
 
     def initial_state(self, obs: Obs) -> State:
         state = super().initial_state(obs)
@@ -214,14 +245,19 @@ class AKGVPCI(AKGVPBase):
             return torch.full_like(kappa, float(self.opts.fixed_scale))
         return tde_scale(kappa, self.opts.tau)
 
+    def _train_maps(self, maps: dict[str, Tensor], rows: int, device: torch.device) -> dict[str, Tensor]:
+        """In training the observation maps are zeroed with probability ``train_zero_p`` per row."""
+        if not self.training:
+            return maps
+        keep = self.zero_obs(rows, device)
+        return {k: (v * keep if k in self.CF_KEYS else v) for k, v in maps.items()}
+
     def step(self, obs: Obs, state: State) -> NavOutput:
         f_gra, hl_state, info = self._high_level(obs, state)
         maps = self._maps(obs, f_gra)
         prior = {k: state[k] for k in PRIOR_KEYS}
         if self.training:
-            keep = random_keep(obs.batch_size, self.opts.train_zero_p, obs.target.device)
-            maps = {k: (v * keep if k in self.CF_KEYS else v) for k, v in maps.items()}
-            logits, value, h, c = self._decide(maps, state)
+            logits, value, h, c = self._decide(self._train_maps(maps, obs.batch_size, obs.target.device), state)
             return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state, **prior}, info or None)
         alpha, memory, kappa, _ = prior_step(prior["prior_alpha"], prior["prior_memory"], prior["prior_kappa"],
                                              obs.visible, self.opts.update_scale)

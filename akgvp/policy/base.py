@@ -4,6 +4,11 @@ Every navigator maps a batch of observations and its recurrent state to action l
 value. State is a ``dict[str, Tensor]`` of batch-first tensors; rows whose episode just started
 (``obs.episode_start``) are re-initialised by :meth:`Navigator.forward` from
 :meth:`Navigator.initial_state`, so rollouts never have to know what a navigator remembers.
+
+:meth:`Navigator.sequence` gives the logits and values of a whole rollout at once: the learner
+acts step by step without autograd and then recomputes the rollout once with gradients
+(:mod:`akgvp.replay`, :mod:`akgvp.rl.a3c`). Its default steps :meth:`Navigator.forward` again;
+navigators override it to batch their non-recurrent layers over the rollout's T*B rows.
 """
 
 from __future__ import annotations
@@ -57,6 +62,13 @@ class Obs:
     def index(self, rows: Tensor) -> Obs:
         """The sub-batch of ``rows``."""
         return Obs(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[rows]) for f in fields(self)})
+
+    @staticmethod
+    def cat(steps: list[Obs]) -> Obs:
+        """The T steps of a rollout as one batch of T*B rows, time-major (row ``t * B + b``);
+        every field, whatever the fields are."""
+        return Obs(**{f.name: (None if getattr(steps[0], f.name) is None else torch.cat([getattr(o, f.name) for o in steps]))
+                      for f in fields(steps[0])})
 
 
 @dataclass
@@ -120,6 +132,20 @@ class Navigator(nn.Module, abc.ABC):
             state = self._reset_rows(obs, state)
         return self.step(obs, state)
 
+    def sequence(self, steps: list[Obs], state: State | None) -> tuple[Tensor, Tensor]:
+        """``logits (T, B, A)`` and ``value (T, B)`` of a rollout of T steps from ``state``, with
+        gradients: :meth:`forward` at each step (rows reset where episodes start). Inside
+        ``Recording.replaying`` (the learner's recompute) the random draws of the acting pass are
+        replayed; overrides batch what is not recurrent over the T*B rows (same values and
+        gradients, up to float rounding)."""
+        logits, values = [], []
+        for obs in steps:
+            out = self(obs, state)
+            logits.append(out.logits)
+            values.append(out.value)
+            state = out.state
+        return torch.stack(logits), torch.stack(values)
+
     def _reset_rows(self, obs: Obs, state: State) -> State:
         """``state`` with the rows whose episode starts replaced by :meth:`initial_state` of
         those rows only (per-row, so the same values as a full-batch initial state; out of place,
@@ -133,6 +159,14 @@ class Navigator(nn.Module, abc.ABC):
             dtype = torch.promote_types(v.dtype, fresh[k].dtype)
             out[k] = v.to(dtype).index_put((rows,), fresh[k].to(dtype))
         return out
+
+
+def rollout_rows(steps: list[Obs]) -> tuple[Obs, Tensor]:
+    """For a batched :meth:`Navigator.sequence`: the rollout as one :class:`Obs` of T*B rows
+    (:meth:`Obs.cat`) and ``keep (T, B)`` bool, False where a step starts an episode (its
+    recurrent state was reset, so nothing flows back to the step before)."""
+    obs = Obs.cat(steps)
+    return obs, ~obs.episode_start.view(len(steps), -1)
 
 
 _REGISTRY: dict[str, type[Navigator]] = {}

@@ -27,7 +27,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..constants import DONE
-from ..deferred import DeferredLinear
+from ..replay import Dropout, RandomKeep, Recorded  # noqa: F401  (Dropout, RandomKeep: the navigators' building blocks)
+from .lstm import LSTMStack  # noqa: F401  (re-exported: the navigators' core)
 
 #: Hidden size of the LSTM (released code ``--hidden-state-sz 512``).
 HIDDEN: int = 512
@@ -79,9 +80,57 @@ def conv1x1(conv: nn.Conv2d, x: Tensor) -> Tensor:
     maps (the same function, sums in another order; a channels-last view of the result)."""
     b, c, h, w = x.shape
     if h * w > MATMUL_MAX_POSITIONS:
-        return conv(x)
+        return F.conv2d(x, conv.weight, conv.bias)
     y = F.linear(x.permute(0, 2, 3, 1).reshape(-1, c), conv.weight.view(conv.out_channels, c), conv.bias)
     return y.view(b, h, w, -1).permute(0, 3, 1, 2)
+
+
+class Conv1x1(Recorded, nn.Conv2d):
+    """A 1x1 ``nn.Conv2d`` (same parameters and state-dict keys) computed by :func:`conv1x1`; it
+    records its output while acting and replays it in the learner's recompute
+    (:mod:`akgvp.replay`), so its product is computed once per rollout step, not twice."""
+
+    def __init__(self, in_channels: int, out_channels: int):
+        super().__init__(in_channels, out_channels, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.replaying:
+            return _ReplayedConv1x1.apply(x, self.weight, self.bias, *(it[0] for it in self.take(x.shape[0])))
+        y = conv1x1(self, x)
+        if self.acting:
+            self.record(y)
+        return y
+
+
+class _ReplayedConv1x1(torch.autograd.Function):
+    """:class:`Conv1x1`'s recorded outputs (concatenated) with the conv's gradients, each over all
+    rows at once: as matmuls on small maps (what :func:`conv1x1` computes there), else by
+    ``aten.convolution_backward``."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, *ys: Tensor) -> Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias, ctx.n_ys = bias is not None, len(ys)
+        return torch.cat(ys)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        x, w = ctx.saved_tensors
+        need_x, need_w, need_b = ctx.needs_input_grad[:3]
+        need_b = need_b and ctx.has_bias
+        g = grad.to(w.dtype)
+        b, c, h, wd = x.shape
+        o = w.shape[0]
+        if h * wd <= MATMUL_MAX_POSITIONS:
+            g2 = g.permute(0, 2, 3, 1).reshape(-1, o)
+            gx = (g2 @ w.view(o, c)).view(b, h, wd, c).permute(0, 3, 1, 2).to(x.dtype) if need_x else None
+            gw = (g2.t() @ x.permute(0, 2, 3, 1).reshape(-1, c).to(w.dtype)).view_as(w) if need_w else None
+            gb = g2.sum(0) if need_b else None
+        else:
+            gx, gw, gb = torch.ops.aten.convolution_backward(g, x.to(w.dtype), w, [o] if need_b else None, [1, 1], [0, 0], [1, 1],
+                                                             False, [0, 0], 1, [need_x, need_w, need_b])
+            gx = gx.to(x.dtype) if need_x else None
+        return (gx, gw, gb if need_b else None, *([None] * ctx.n_ys))
 
 
 class ImageReducer(nn.Module):
@@ -89,12 +138,12 @@ class ImageReducer(nn.Module):
 
     def __init__(self, in_channels: int = 2048, out_channels: int = IMG_REDUCED):
         super().__init__()
-        self.conv = nn.Conv2d(in_channels, out_channels, 1)
+        self.conv = Conv1x1(in_channels, out_channels)
         weights_init(self.conv)
         self.conv.weight.data.mul_(nn.init.calculate_gain("relu"))
 
     def forward(self, f_img: Tensor) -> Tensor:
-        return F.relu(conv1x1(self.conv, f_img))
+        return F.relu(self.conv(f_img))
 
 
 def one_hot_action(prev_action: Tensor, n_actions: int = 6) -> Tensor:
@@ -158,45 +207,13 @@ class PointwiseFusion(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int = IMG_REDUCED, dropout: float = DROPOUT, side: int = GRID):
         super().__init__()
-        self.conv = nn.Conv2d(in_channels, out_channels, 1)
+        self.conv = Conv1x1(in_channels, out_channels)
         weights_init(self.conv)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
         self.out_dim = out_channels * side * side
 
     def forward(self, maps: Tensor) -> Tensor:
-        return self.dropout(F.relu(conv1x1(self.conv, maps))).flatten(1)
-
-
-class LSTMStack(nn.Module):
-    """A multi-layer LSTM stepped one time step at a time, ``x (B, I)``, ``h, c (B, L, H)``.
-
-    The same function as ``nn.LSTM(I, H, L)`` (gate order i, f, g, o; default uniform
-    ``+-1/sqrt(H)`` init; biases zeroed as the released code does), written as one fused
-    ``Linear([x, h] -> 4H)`` per layer: on CPU the backward of ``nn.LSTM`` called step by step
-    is ~8x slower than this (measured on this project's 2-core machine). The cells are
-    :class:`~akgvp.deferred.DeferredLinear`, so a trainer can batch their weight
-    gradients over a rollout, and layer 0's gradient for ``x`` (not recurrent) too.
-    """
-
-    def __init__(self, in_dim: int, hidden: int, layers: int):
-        super().__init__()
-        self.hidden, self.layers = hidden, layers
-        self.cells = nn.ModuleList(DeferredLinear((in_dim if i == 0 else hidden) + hidden, 4 * hidden, defer_input=i == 0) for i in range(layers))
-        k = 1.0 / math.sqrt(hidden)
-        for cell in self.cells:
-            cell.weight.data.uniform_(-k, k)
-            cell.bias.data.fill_(0)
-
-    def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Returns the top layer's output ``(B, H)`` and the next ``h, c (B, L, H)``."""
-        hs, cs = [], []
-        for i, cell in enumerate(self.cells):
-            gi, gf, gg, go = cell(x, h[:, i]).chunk(4, 1)
-            ci = torch.sigmoid(gf) * c[:, i] + torch.sigmoid(gi) * torch.tanh(gg)
-            x = torch.sigmoid(go) * torch.tanh(ci)
-            hs.append(x)
-            cs.append(ci)
-        return x, torch.stack(hs, 1), torch.stack(cs, 1)
+        return self.dropout(F.relu(self.conv(maps))).flatten(1)
 
 
 class LSTMActorCritic(nn.Module):
@@ -225,6 +242,12 @@ class LSTMActorCritic(nn.Module):
         y, h2, c2 = self.lstm(x, h, c)
         return self.actor(y), self.critic2(self.critic1(y)).squeeze(1), h2, c2
 
+    def sequence(self, x: Tensor, keep: Tensor) -> tuple[Tensor, Tensor]:
+        """The rollout being replayed (:meth:`LSTMStack.sequence`): ``x (T*B, I)``, ``keep (T, B)``
+        -> ``logits (T*B, 6)``, ``value (T*B,)``."""
+        y = self.lstm.sequence(x, keep)
+        return self.actor(y), self.critic2(self.critic1(y)).squeeze(1)
+
 
 def tde_scale(kappa: Tensor, tau: float) -> Tensor:
     """L-sTDE's scale ``s = clamp(kappa - tau, -0.001, 0.8)``, shape as ``kappa`` (B,)."""
@@ -247,13 +270,6 @@ def counterfactual(x: Tensor, mode: CounterfactualMode, generator: torch.Generat
     if mode == "random":
         return torch.rand(x.shape, generator=generator, dtype=x.dtype, device=x.device)
     raise ValueError(f"counterfactual mode must be zeros|ones|random, got {mode!r}")
-
-
-def random_keep(batch: int, p_zero: float, device: torch.device | None = None) -> Tensor:
-    """``(B, 1, 1, 1)`` float mask, 0 with probability ``p_zero`` per row (released training-time
-    ``rand_zero``, drawn every step; per row here because a batch holds several episodes)."""
-    keep = (torch.rand(batch, device=device) >= p_zero).float()
-    return keep.view(batch, 1, 1, 1)
 
 
 #: Released ``action_at_scale``: Done's logit is multiplied by 0.58 x the target's detection

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from torch import nn
+import torch
+from torch import Tensor, nn
 
 from .base import Navigator, NavOutput, Obs, State
 
@@ -32,6 +33,15 @@ class EncoderInTheLoop(Navigator):
         self.navigator.bind_world(world)
 
     def step(self, obs: Obs, state: State) -> NavOutput:
+        return self.navigator.step(replace(obs, f_img=self.trunk(self._frames(obs)).float()), state)
+
+    def sequence(self, steps: list[Obs], state: State | None) -> tuple[Tensor, Tensor]:
+        """The trunk over the frames of all T*B rows at once, then the navigator's own sequence."""
+        f_img = self.trunk(torch.cat([self._frames(o) for o in steps])).float().split(steps[0].batch_size)
+        return self.navigator.sequence([replace(o, f_img=f) for o, f in zip(steps, f_img, strict=True)], state)
+
+    @staticmethod
+    def _frames(obs: Obs) -> Tensor:
         if obs.frames is None:
             raise ValueError("an unfrozen encoder needs Obs.frames (ObservationBuilder(frames=True))")
-        return self.navigator.step(replace(obs, f_img=self.trunk(obs.frames).float()), state)
+        return obs.frames

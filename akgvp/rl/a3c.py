@@ -7,6 +7,10 @@
   losses of all B rows (:func:`~akgvp.rl.returns.a3c_loss`), back-propagates through its local
   copy, clips the gradient norm, hands the gradient to the shared model and steps the shared
   Adam, then copies the shared weights back (Hogwild-style, no locks, like the released code).
+  It acts without autograd and recomputes the rollout once with gradients
+  (``Navigator.sequence``, batched over the T*B rows), the acting pass's random draws and
+  products replayed (:mod:`akgvp.replay`): the same loss and gradients as back-propagating
+  through the acting pass itself (``taped=True``, the reference), up to float rounding.
 - :func:`worker_main`: the process entry of a worker (torch.multiprocessing, spawn).
 
 Work is split in *chunks* of ``checkpoint_every`` steps. At the start of a chunk each worker
@@ -23,39 +27,83 @@ import time
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch.optim.adam import adam as fused_adam
 
 from ..deferred import deferred_weight_grads
 from ..envs.vec import VecObjectNav
+from ..replay import Recording
 from ..seeding import rng, seed_everything
 from .config import RunConfig
 from .device import autocast, model_device, resolve_device, to_device
 from .returns import a3c_loss
 
 
-class SharedAdam(torch.optim.Adam):
-    """Adam with eagerly created, shared-memory state (released ``SharedAdam``: amsgrad, eps 1e-3).
+class SharedAdam:
+    """Adam (amsgrad, eps 1e-3, as released) whose state tensors are created eagerly, so they can
+    be moved to shared memory and every worker process steps the same optimiser.
 
-    The same update as the released per-parameter loop, run by torch's fused Adam kernel (one
-    pass over each tensor instead of ~10 elementwise ops; 4x faster on the CPU, see
-    docs/training.md)."""
+    The update is torch's own fused Adam (the functional ``torch.optim.adam.adam`` with
+    ``fused=True``: one pass over each tensor instead of the released per-parameter loop's ~10
+    elementwise ops; 4x faster on the CPU, see docs/training.md), step for step the numbers of
+    ``torch.optim.Adam(..., amsgrad=True, fused=True)``, and its ``state_dict`` format, so a
+    checkpoint loads into either (tested). It is not a ``torch.optim.Optimizer`` because building
+    one imports ``torch._dynamo`` (``Optimizer.add_param_group`` is wrapped by
+    ``torch._disable_dynamo``), about 1.2 s at the start of every process for nothing a run uses.
+    """
 
     def __init__(self, params, lr: float = 1e-4, betas=(0.9, 0.999), eps: float = 1e-3, amsgrad: bool = True):
-        super().__init__(params, lr=lr, betas=betas, eps=eps, amsgrad=amsgrad, fused=True)
-        for group in self.param_groups:
-            for p in group["params"]:
-                st = self.state[p]
-                st["step"] = torch.zeros((), dtype=torch.float32)
-                st["exp_avg"] = torch.zeros_like(p.data)
-                st["exp_avg_sq"] = torch.zeros_like(p.data)
-                if amsgrad:
-                    st["max_exp_avg_sq"] = torch.zeros_like(p.data)
+        self.params = list(params)
+        self.param_groups = [{"lr": lr, "betas": tuple(betas), "eps": eps, "weight_decay": 0, "amsgrad": amsgrad,
+                              "maximize": False, "foreach": None, "capturable": False, "differentiable": False,
+                              "fused": True, "decoupled_weight_decay": False, "params": self.params}]
+        self.state = {p: {"step": torch.zeros((), dtype=torch.float32, device=p.device), "exp_avg": torch.zeros_like(p.data),
+                          "exp_avg_sq": torch.zeros_like(p.data), **({"max_exp_avg_sq": torch.zeros_like(p.data)} if amsgrad else {})}
+                      for p in self.params}
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """One Adam step of every parameter that has a gradient."""
+        group = self.param_groups[0]
+        params = [p for p in self.params if p.grad is not None]
+        st = [self.state[p] for p in params]
+        amsgrad = group["amsgrad"]
+        fused_adam(
+            params, [p.grad for p in params], [s["exp_avg"] for s in st], [s["exp_avg_sq"] for s in st],
+            [s["max_exp_avg_sq"] for s in st] if amsgrad else [], [s["step"] for s in st], fused=True,
+            amsgrad=amsgrad, beta1=group["betas"][0], beta2=group["betas"][1], lr=group["lr"],
+            weight_decay=group["weight_decay"], eps=group["eps"], maximize=group["maximize"])
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        for p in self.params:
+            if set_to_none:
+                p.grad = None
+            elif p.grad is not None:
+                p.grad.zero_()
+
+    def state_dict(self) -> dict:
+        """``torch.optim.Adam.state_dict()``'s format: state by parameter index, one group."""
+        group = {k: v for k, v in self.param_groups[0].items() if k != "params"}
+        return {"state": {i: dict(self.state[p]) for i, p in enumerate(self.params)},
+                "param_groups": [{**group, "params": list(range(len(self.params)))}]}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        """Copy a state (:meth:`state_dict`'s or ``torch.optim.Adam``'s format) into this one's
+        tensors, which stay where they are (shared memory included); the group's settings too."""
+        groups, state = state_dict["param_groups"], state_dict["state"]
+        if len(groups) != 1 or len(groups[0]["params"]) != len(self.params):
+            raise ValueError(f"optimizer state of {[len(g['params']) for g in groups]} parameter(s), this one has {len(self.params)}")
+        for i, p in zip(groups[0]["params"], self.params, strict=True):
+            for k, v in self.state[p].items():
+                if k not in state.get(i, {}) or state[i][k].shape != v.shape:
+                    raise ValueError(f"optimizer state of parameter {i}: no {k} of shape {tuple(v.shape)}")
+                v.copy_(state[i][k])
+        self.param_groups[0].update({k: v for k, v in groups[0].items() if k != "params"})
 
     def share_memory(self) -> SharedAdam:
-        """Move every state tensor to shared memory (call again after ``load_state_dict``)."""
+        """Move every state tensor to shared memory."""
         for st in self.state.values():
             for v in st.values():
-                if torch.is_tensor(v):
-                    v.share_memory_()
+                v.share_memory_()
         return self
 
 
@@ -97,14 +145,19 @@ def push_grads(local: torch.nn.Module, shared: torch.nn.Module) -> None:
 
 
 class Learner:
-    """One A3C worker: a vectorized env, a local model copy, the shared model and optimiser."""
+    """One A3C worker: a vectorized env, a local model copy, the shared model and optimiser.
+
+    ``taped=True``: back-propagate through the acting pass itself (every step under autograd,
+    the weight gradients deferred to one product per layer, :mod:`akgvp.deferred`), the way this
+    learner worked before it recomputed its rollouts; the reference the tests compare against."""
 
     def __init__(self, cfg: RunConfig, world, builder, local: torch.nn.Module, shared: torch.nn.Module,
-                 optimizer: torch.optim.Optimizer, worker: int = 0):
+                 optimizer: torch.optim.Optimizer, worker: int = 0, *, taped: bool = False):
         self.cfg, self.tc = cfg, cfg.train
         self.world, self.builder = world, builder
         self.local, self.shared, self.optimizer, self.worker = local, shared, optimizer, worker
         self.device = model_device(local)  # the env and the builder stay on the CPU
+        self.taped = taped
 
     def start_chunk(self, chunk: int) -> None:
         """Re-seed everything from ``(seed, worker, chunk)`` and start fresh episodes."""
@@ -121,11 +174,18 @@ class Learner:
         self._ep_reward = np.zeros(self.tc.envs_per_worker, np.float64)
 
     def _act(self, logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Sample actions: ``(actions (B,), log pi(a) (B,), entropy (B,))``."""
-        logp = F.log_softmax(logits.float(), 1)
+        """Sample actions: ``(actions (...), log pi(a) (...), entropy (...))`` for logits ``(..., 6)``."""
+        logp = F.log_softmax(logits.float(), -1)
         p = logp.exp()
-        a = torch.multinomial(p.detach(), 1).squeeze(1)
-        return a, logp.gather(1, a[:, None]).squeeze(1), -(p * logp).sum(1)
+        a = torch.multinomial(p.detach().reshape(-1, p.shape[-1]), 1).view(p.shape[:-1])
+        return a, logp.gather(-1, a.unsqueeze(-1)).squeeze(-1), -(p * logp).sum(-1)
+
+    @staticmethod
+    def _log_probs(logits: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(log pi(a), entropy)`` of the taken ``actions`` under ``logits (..., 6)`` (what :meth:`_act`
+        returns beside the actions)."""
+        logp = F.log_softmax(logits.float(), -1)
+        return logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1), -(logp.exp() * logp).sum(-1)
 
     def _record(self, r: np.ndarray, done: np.ndarray, info: dict) -> None:
         self._ep_reward += r
@@ -141,14 +201,40 @@ class Learner:
         out = self.local(to_device(self.builder(self.env_obs, self.prev_probs), self.device), self.nav_state)
         a, lp, ent = self._act(out.logits)
         self.prev_probs = torch.softmax(out.logits.detach().float(), 1)
-        self.env_obs, r, done, info = self.env.step(a.cpu().numpy())
+        self._env_step(a, rews, dones)
         lps.append(lp), ents.append(ent), vals.append(out.value.float())
-        rews.append(torch.from_numpy(r)), dones.append(torch.from_numpy(done))
         self.nav_state = out.state
-        self._record(r, done, info)
 
     def rollout(self) -> dict[str, torch.Tensor]:
         """``rollout`` steps of all B episodes; returns the A3C loss terms (with gradients)."""
+        if self.taped:
+            return self._rollout_taped()
+        tc, dev, rec = self.tc, self.device, Recording()
+        steps, actions, rews, dones, state = [], [], [], [], self.nav_state
+        with autocast(dev, tc.bf16):  # one block: autocast casts each weight once per rollout
+            with torch.no_grad():
+                with rec.acting(self.local):
+                    for _ in range(tc.rollout):
+                        steps.append(to_device(self.builder(self.env_obs, self.prev_probs), dev))
+                        out = self.local(steps[-1], self.nav_state)
+                        actions.append(self._act(out.logits)[0])
+                        self.prev_probs = torch.softmax(out.logits.detach().float(), 1)
+                        self._env_step(actions[-1], rews, dones)
+                        self.nav_state = out.state
+                bootstrap = self.local(to_device(self.builder(self.env_obs, self.prev_probs), dev), self.nav_state).value.float()
+            with rec.replaying(self.local):
+                logits, values = self.local.sequence(steps, state)
+        lp, ent = self._log_probs(logits, torch.stack(actions))
+        return a3c_loss(lp, ent, values.float(), torch.stack(rews).to(dev), torch.stack(dones).to(dev),
+                        bootstrap, gamma=tc.gamma, tau=tc.gae_tau, value_coef=tc.value_coef, entropy_coef=tc.entropy_coef)
+
+    def _env_step(self, actions: torch.Tensor, rews: list, dones: list) -> None:
+        self.env_obs, r, done, info = self.env.step(actions.cpu().numpy())
+        rews.append(torch.from_numpy(r)), dones.append(torch.from_numpy(done))
+        self._record(r, done, info)
+
+    def _rollout_taped(self) -> dict[str, torch.Tensor]:
+        """:meth:`rollout` with the acting pass under autograd (``taped=True``)."""
         lps, ents, vals, rews, dones = [], [], [], [], []
         with autocast(self.device, self.tc.bf16):  # one block: autocast casts each weight once per rollout
             for _ in range(self.tc.rollout):
@@ -160,14 +246,20 @@ class Learner:
         return a3c_loss(torch.stack(lps), torch.stack(ents), torch.stack(vals), torch.stack(rews).to(dev), torch.stack(dones).to(dev),
                         bootstrap, gamma=tc.gamma, tau=tc.gae_tau, value_coef=tc.value_coef, entropy_coef=tc.entropy_coef)
 
+    def gradients(self) -> dict[str, torch.Tensor]:
+        """One rollout; leaves its loss's gradient in the local model's ``.grad`` and returns the
+        loss terms."""
+        self.local.zero_grad(set_to_none=True)
+        with deferred_weight_grads(self.local) if self.taped else contextlib.nullcontext():  # taped: one weight-gradient matmul per layer
+            loss = self.rollout()
+            loss["total"].backward()
+        return loss
+
     def update(self) -> int:
         """One rollout + one shared-Adam step. Returns the env steps taken."""
         if self.local is not self.shared:
             pull_weights(self.local, self.shared)
-        self.local.zero_grad(set_to_none=True)
-        with deferred_weight_grads(self.local):  # one weight-gradient matmul per layer per update
-            loss = self.rollout()
-            loss["total"].backward()
+        loss = self.gradients()
         torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.tc.grad_clip)
         if self.local is not self.shared:
             push_grads(self.local, self.shared)

@@ -15,6 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ...replay import ReplayLinear
 from ..base import Obs
 from ..common import GRID, weights_init
 
@@ -44,7 +45,8 @@ class RowMaps(nn.Module):
     def __init__(self, in_dim: int, mlp: bool, relu: bool = True, side: int = GRID):
         super().__init__()
         cells = side * side
-        layers = [nn.Linear(in_dim, 128), nn.ReLU(), nn.Linear(128, cells)] if mlp else [nn.Linear(in_dim, cells)]
+        first = ReplayLinear(in_dim, 128 if mlp else cells)  # replayed in the learner's recompute (wide rows: akgvp-released)
+        layers = [first, nn.ReLU(), nn.Linear(128, cells)] if mlp else [first]
         self.net = nn.Sequential(*layers)
         self.net.apply(weights_init)
         self.relu, self.side = relu, side

@@ -4,10 +4,20 @@ Embodied AI", CVPR), the zero-shot comparison of Table II."""
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor, nn
 
-from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ..base import (
+    InputDims,
+    Navigator,
+    NavigatorOptions,
+    NavOutput,
+    Obs,
+    State,
+    register_navigator,
+    rollout_rows,
+)
 from ..common import RELEASED_REWARD
 
 
@@ -83,4 +93,24 @@ class EmbCLIPNavigator(Navigator):
         out, h = self.gru(x.unsqueeze(0), state["h"].transpose(0, 1).contiguous())
         y = out[0]
         return NavOutput(self.actor(y), self.critic(y).squeeze(1), {"h": h.transpose(0, 1)})
+
+    def sequence(self, steps: list[Obs], state: State | None) -> tuple[Tensor, Tensor]:
+        """A rollout at once: the encoder, the GRU's input projections and the heads over all T*B
+        rows, only ``h @ W_hh`` step by step (``nn.GRU``'s equations, gates r, z, n; rows whose
+        episode starts get the zero state, as :meth:`initial_state`). ``nn.GRU`` over the sequence
+        cannot reset rows in its middle."""
+        obs, keep = rollout_rows(steps)
+        gru = self.gru
+        gi = F.linear(self.encode(obs), gru.weight_ih_l0, gru.bias_ih_l0).view(*keep.shape, -1)
+        h = gi.new_zeros(keep.shape[1], self.opts.hidden) if state is None else state["h"][:, 0]
+        ys = []
+        for t in range(keep.shape[0]):
+            h = h * keep[t, :, None]
+            i_r, i_z, i_n = gi[t].chunk(3, 1)
+            h_r, h_z, h_n = F.linear(h, gru.weight_hh_l0, gru.bias_hh_l0).chunk(3, 1)
+            r, z = torch.sigmoid(i_r + h_r), torch.sigmoid(i_z + h_z)
+            h = (1 - z) * torch.tanh(i_n + r * h_n) + z * h
+            ys.append(h)
+        y = torch.cat(ys)
+        return self.actor(y).view(*keep.shape, -1), self.critic(y).view(keep.shape)
 

@@ -8,10 +8,20 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 from pydantic import Field
-from torch import Tensor, nn
+from torch import Tensor
 
 from ...constants import ROOM_TYPES
-from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ...replay import is_replaying
+from ..base import (
+    InputDims,
+    Navigator,
+    NavigatorOptions,
+    NavOutput,
+    Obs,
+    State,
+    register_navigator,
+    rollout_rows,
+)
 from ..common import (
     ACT_EMBED,
     DROPOUT,
@@ -20,6 +30,7 @@ from ..common import (
     IMG_REDUCED,
     ActionEmbedding,
     ActionInput,
+    Dropout,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
@@ -129,7 +140,7 @@ class HOZNavigator(Navigator):
         self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
         self.target = RowMaps(2, mlp=True, relu=True, side=dims.img_size)
         self.act = ActionEmbedding(dims.n_actions, ACT_EMBED, opts.prev_action)
-        self.img_dropout = nn.Dropout(opts.dropout)
+        self.img_dropout = Dropout(opts.dropout)
         ch = IMG_REDUCED + dims.n_categories + ACT_EMBED + len(ROOM_TYPES) + gra
         self.fusion = PointwiseFusion(ch, IMG_REDUCED, opts.dropout, dims.img_size)
         self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
@@ -145,8 +156,8 @@ class HOZNavigator(Navigator):
         f_gra, hl2, info = self.controller.forward_visible(hl, obs.visible)
         return f_gra, {HL_PREFIX + k: v for k, v in hl2.items()}, dict(info)
 
-    def step(self, obs: Obs, state: State) -> NavOutput:
-        f_gra, hl_state, info = self._high_level(obs, state)
+    def _fuse(self, obs: Obs, f_gra: Tensor) -> Tensor:
+        """The fused input of the LSTM, ``(R, 64 side^2)`` for the R rows of ``obs``."""
         scene, side = F.one_hot(obs.room_type, len(ROOM_TYPES)).float(), self.dims.img_size
         maps = [
             self.img_dropout(self.img(obs.f_img)),
@@ -155,7 +166,21 @@ class HOZNavigator(Navigator):
             tile(scene, side),
             tile(f_gra.float(), side),
         ]
-        logits, value, h, c = self.core(self.fusion(torch.cat(maps, 1)), state["h"], state["c"])
-        if self.opts.done_gate:
-            logits = done_gate(logits, obs, hard=self.opts.hard_done_mask)
-        return NavOutput(logits, value, {"h": h, "c": c, **hl_state}, info)
+        return self.fusion(torch.cat(maps, 1))
+
+    def _gate(self, logits: Tensor, obs: Obs) -> Tensor:
+        return done_gate(logits, obs, hard=self.opts.hard_done_mask) if self.opts.done_gate else logits
+
+    def step(self, obs: Obs, state: State) -> NavOutput:
+        f_gra, hl_state, info = self._high_level(obs, state)
+        logits, value, h, c = self.core(self._fuse(obs, f_gra), state["h"], state["c"])
+        return NavOutput(self._gate(logits, obs), value, {"h": h, "c": c, **hl_state}, info)
+
+    def sequence(self, steps: list[Obs], state: State | None) -> tuple[Tensor, Tensor]:
+        """The rollout being replayed: the zone graph's f_gra of every step (eq. 4 a recurrence),
+        maps and fusion over all T*B rows, the LSTM replayed."""
+        if not is_replaying(self.core.lstm):
+            return super().sequence(steps, state)
+        obs, keep = rollout_rows(steps)
+        logits, value = self.core.sequence(self._fuse(obs, self.controller.sequence(keep)), keep)
+        return self._gate(logits, obs).view(*keep.shape, -1), value.view(keep.shape)

@@ -7,9 +7,19 @@ from typing import Literal
 
 import torch
 from pydantic import Field
-from torch import Tensor, nn
+from torch import Tensor
 
-from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ...replay import Recorded
+from ..base import (
+    InputDims,
+    Navigator,
+    NavigatorOptions,
+    NavOutput,
+    Obs,
+    State,
+    register_navigator,
+    rollout_rows,
+)
 from ..common import (
     ACT_EMBED,
     DROPOUT,
@@ -18,12 +28,13 @@ from ..common import (
     RELEASED_REWARD,
     ActionEmbedding,
     ActionInput,
+    Dropout,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
+    RandomKeep,
     counterfactual,
     done_gate,
-    random_keep,
     tde_logits,
     tde_scale,
     tile,
@@ -60,7 +71,7 @@ class LSTDEOptions(NavigatorOptions):
 
 
 @register_navigator
-class LSTDENavigator(Navigator):
+class LSTDENavigator(Recorded, Navigator):
     """L-sTDE: a per-room-type object co-occurrence prior weights the object features, and at
     test time the total direct effect removes the bias of the layout experience (paper Tables
     I/II "L-sTDE"; public code ``sx-zhang/Layout-based-sTDE`` ``models/LayoutModel.py``,
@@ -84,6 +95,9 @@ class LSTDENavigator(Navigator):
 
     Shapes are for the 7x7 RN50 map; an ``s x s`` map (``InputDims.img_size``, 2 for the tiny
     encoders) gives ``s x s`` maps everywhere and ``64 s^2`` LSTM inputs.
+
+    While acting (:mod:`akgvp.replay`) each step records the prior's attention weights, so the
+    learner's recompute batches the maps over the whole rollout without stepping the prior again.
     """
 
     name = "lstde"
@@ -103,7 +117,8 @@ class LSTDENavigator(Navigator):
         self.exp_maps = RowMaps(row, mlp=True, relu=True, side=dims.img_size)
         self.ind_maps = RowMaps(row, mlp=True, relu=False, side=dims.img_size)
         self.act = ActionEmbedding(dims.n_actions, ACT_EMBED, opts.prev_action)
-        self.img_dropout = nn.Dropout(opts.dropout)
+        self.img_dropout = Dropout(opts.dropout)
+        self.zero_obs = RandomKeep(opts.train_zero_p)
         self.fusion = PointwiseFusion(IMG_REDUCED + 2 * dims.n_categories + ACT_EMBED, IMG_REDUCED, opts.dropout, dims.img_size)
         self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
 
@@ -112,16 +127,23 @@ class LSTDENavigator(Navigator):
         state.update(initial_prior_state(self.priors, obs.room_type, self.opts.memory))
         return state
 
-    def _maps(self, obs: Obs, alpha: Tensor) -> dict[str, Tensor]:
-        """Input maps: img ``(B, 64, 7, 7)``, exp and ind ``(B, 22, 7, 7)``, act ``(B, 10, 7, 7)``."""
+    def _maps(self, obs: Obs, w: Tensor) -> dict[str, Tensor]:
+        """Input maps from the prior's weights ``w (B, 22)``: img ``(B, 64, 7, 7)``, exp and ind
+        ``(B, 22, 7, 7)``, act ``(B, 10, 7, 7)``."""
         rows = detection_rows(obs, self.dims.n_categories, self.text_rows)
-        w = attention_weights(alpha, obs.target)
         return {"img": self.img(obs.f_img), "exp": self.exp_maps(rows * w.unsqueeze(-1)),
                 "ind": self.ind_maps(rows), "act": tile(self.act(obs), self.dims.img_size)}
 
+    def _train_maps(self, maps: dict[str, Tensor], rows: int, device: torch.device) -> dict[str, Tensor]:
+        """Training zeroes the image and indicator maps with probability ``train_zero_p`` per row."""
+        keep = self.zero_obs(rows, device)
+        return {k: (v * keep if k in ("img", "ind") else v) for k, v in maps.items()}
+
+    def _fuse(self, maps: dict[str, Tensor]) -> Tensor:
+        return self.fusion(torch.cat([self.img_dropout(maps["img"]), maps["exp"], maps["ind"], maps["act"]], 1))
+
     def _decide(self, maps: dict[str, Tensor], state: State) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        x = torch.cat([self.img_dropout(maps["img"]), maps["exp"], maps["ind"], maps["act"]], 1)
-        return self.core(self.fusion(x), state["h"], state["c"])
+        return self.core(self._fuse(maps), state["h"], state["c"])
 
     def _scale(self, kappa: Tensor) -> Tensor:
         if self.opts.fixed_scale is not None:
@@ -131,21 +153,38 @@ class LSTDENavigator(Navigator):
     def step(self, obs: Obs, state: State) -> NavOutput:
         alpha, memory, kappa, _ = prior_step(state["prior_alpha"], state["prior_memory"], state["prior_kappa"],
                                              obs.visible, self.opts.update_scale)
-        maps = self._maps(obs, alpha)
+        w = attention_weights(alpha, obs.target)
+        if self.replaying:  # a step-by-step recompute: computed here again
+            self.take(obs.batch_size)
+        elif self.acting:
+            self.record(w)
+        maps = self._maps(obs, w)
         info: dict[str, Tensor] = {"kappa": kappa}
         if self.training:
-            keep = random_keep(obs.batch_size, self.opts.train_zero_p, obs.target.device)
-            maps = {k: (v * keep if k in ("img", "ind") else v) for k, v in maps.items()}
+            maps = self._train_maps(maps, obs.batch_size, obs.target.device)
         logits, value, h, c = self._decide(maps, state)
         if not self.training and self.opts.tde:
             cf_maps = {k: (counterfactual(v, self.opts.counterfactual) if k in ("img", "ind") else v) for k, v in maps.items()}
             cf, _, _, _ = self._decide(cf_maps, state)
             s = self._scale(kappa)
             logits, info["tde_scale"] = tde_logits(logits, cf, s), s
-        if self.opts.done_gate:
-            logits = done_gate(logits, obs, hard=self.opts.hard_done_mask)
+        logits = self._gate(logits, obs)
         new_state = {"h": h, "c": c, "prior_alpha": alpha, "prior_memory": memory, "prior_kappa": kappa}
         return NavOutput(logits, value, new_state, info)
+
+    def sequence(self, steps: list[Obs], state: State | None) -> tuple[Tensor, Tensor]:
+        """The rollout being replayed (training): maps from the recorded prior weights, zeroing,
+        fusion and heads over all T*B rows, the LSTM replayed."""
+        if not (self.training and self.replaying):
+            return super().sequence(steps, state)
+        obs, keep = rollout_rows(steps)
+        (w,) = self.take_stacked(obs.batch_size)
+        maps = self._train_maps(self._maps(obs, w), obs.batch_size, obs.target.device)
+        logits, value = self.core.sequence(self._fuse(maps), keep)
+        return self._gate(logits, obs).view(*keep.shape, -1), value.view(keep.shape)
+
+    def _gate(self, logits: Tensor, obs: Obs) -> Tensor:
+        return done_gate(logits, obs, hard=self.opts.hard_done_mask) if self.opts.done_gate else logits
 
 
 @register_navigator

@@ -6,9 +6,19 @@ from __future__ import annotations
 
 import torch
 from pydantic import Field
-from torch import nn
+from torch import Tensor
 
-from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
+from ...replay import is_replaying
+from ..base import (
+    InputDims,
+    Navigator,
+    NavigatorOptions,
+    NavOutput,
+    Obs,
+    State,
+    register_navigator,
+    rollout_rows,
+)
 from ..common import (
     ACT_EMBED,
     DROPOUT,
@@ -17,6 +27,7 @@ from ..common import (
     RELEASED_REWARD,
     ActionEmbedding,
     ActionInput,
+    Dropout,
     ImageReducer,
     LSTMActorCritic,
     PointwiseFusion,
@@ -65,18 +76,30 @@ class BaselineNavigator(Navigator):
         self.img = ImageReducer(dims.img_channels, IMG_REDUCED)
         self.target = RowMaps(2, mlp=False, side=dims.img_size)
         self.act = ActionEmbedding(dims.n_actions, ACT_EMBED, opts.prev_action)
-        self.img_dropout = nn.Dropout(opts.dropout)
+        self.img_dropout = Dropout(opts.dropout)
         self.fusion = PointwiseFusion(IMG_REDUCED + dims.n_categories + ACT_EMBED, IMG_REDUCED, opts.dropout, dims.img_size)
         self.core = LSTMActorCritic(self.fusion.out_dim, opts.hidden, opts.lstm_layers, dims.n_actions)
 
     def initial_state(self, obs: Obs) -> State:
         return self.core.initial_state(obs.batch_size, obs.target.device)
 
-    def step(self, obs: Obs, state: State) -> NavOutput:
+    def _fuse(self, obs: Obs) -> Tensor:
+        """The fused input of the LSTM, ``(R, 64 side^2)`` for the R rows of ``obs``."""
         maps = [
             self.img_dropout(self.img(obs.f_img)),
             self.target(detection_rows(obs, self.dims.n_categories)),
             tile(self.act(obs), self.dims.img_size),
         ]
-        logits, value, h, c = self.core(self.fusion(torch.cat(maps, 1)), state["h"], state["c"])
+        return self.fusion(torch.cat(maps, 1))
+
+    def step(self, obs: Obs, state: State) -> NavOutput:
+        logits, value, h, c = self.core(self._fuse(obs), state["h"], state["c"])
         return NavOutput(logits, value, {"h": h, "c": c})
+
+    def sequence(self, steps: list[Obs], state: State | None) -> tuple[Tensor, Tensor]:
+        """The rollout being replayed: maps and fusion over all T*B rows, the LSTM replayed."""
+        if not is_replaying(self.core.lstm):
+            return super().sequence(steps, state)
+        obs, keep = rollout_rows(steps)
+        logits, value = self.core.sequence(self._fuse(obs), keep)
+        return logits.view(*keep.shape, -1), value.view(keep.shape)
