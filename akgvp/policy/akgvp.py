@@ -154,12 +154,13 @@ class AKGVPBase(Navigator):
         f_gra, hl2, info = self.controller(hl, obs.view_feature, obs.view_has_object)
         return f_gra, {HL_PREFIX + k: v for k, v in hl2.items()}, dict(info)
 
-    def _maps(self, obs: Obs, f_gra: Tensor | None) -> dict[str, Tensor]:
-        """The 7x7 input maps by component, before fusion."""
+    def _maps(self, obs: Obs, f_gra: Tensor | None, img: Tensor | None = None) -> dict[str, Tensor]:
+        """The 7x7 input maps by component, before fusion (``img``: the image map, if computed
+        already)."""
         maps: dict[str, Tensor] = {}
         side = self.dims.img_size
         if self.opts.use_img:
-            maps["img"] = self.img(obs.f_img)
+            maps["img"] = self.img(obs.f_img) if img is None else img
         if self.opts.use_obj:
             maps["obj"] = tile(self.obj(obs.f_obj), side)
         if self.opts.use_gra:
@@ -192,9 +193,10 @@ class AKGVPBase(Navigator):
         T*B rows at once, the LSTM's recurrence replayed (:meth:`LSTMStack.sequence`)."""
         if not is_replaying(self.core.lstm):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps)
+        obs, keep = rollout_rows(steps, skip=("f_img",))
         f_gra = None if self.controller is None else self.controller.sequence(keep)
-        maps = self._train_maps(self._maps(obs, f_gra), obs.batch_size, obs.target.device)
+        img = self.img.sequence([o.f_img for o in steps]) if self.opts.use_img else None
+        maps = self._train_maps(self._maps(obs, f_gra, img), obs.batch_size, obs.target.device)
         logits, value = self.core.sequence(self._fuse(maps), keep)
         return self._gate(logits, obs).view(*keep.shape, -1), value.view(keep.shape)
 

@@ -64,10 +64,10 @@ class Obs:
         return Obs(**{f.name: (None if getattr(self, f.name) is None else getattr(self, f.name)[rows]) for f in fields(self)})
 
     @staticmethod
-    def cat(steps: list[Obs]) -> Obs:
-        """The T steps of a rollout as one batch of T*B rows, time-major (row ``t * B + b``);
-        every field, whatever the fields are."""
-        return Obs(**{f.name: (None if getattr(steps[0], f.name) is None else torch.cat([getattr(o, f.name) for o in steps]))
+    def cat(steps: list[Obs], skip: tuple[str, ...] = ()) -> Obs:
+        """The T steps of a rollout as one batch of T*B rows, time-major (row ``t * B + b``):
+        every field, whatever the fields are, except those in ``skip`` (None)."""
+        return Obs(**{f.name: (None if f.name in skip or getattr(steps[0], f.name) is None else torch.cat([getattr(o, f.name) for o in steps]))
                       for f in fields(steps[0])})
 
 
@@ -161,11 +161,12 @@ class Navigator(nn.Module, abc.ABC):
         return out
 
 
-def rollout_rows(steps: list[Obs]) -> tuple[Obs, Tensor]:
+def rollout_rows(steps: list[Obs], skip: tuple[str, ...] = ()) -> tuple[Obs, Tensor]:
     """For a batched :meth:`Navigator.sequence`: the rollout as one :class:`Obs` of T*B rows
-    (:meth:`Obs.cat`) and ``keep (T, B)`` bool, False where a step starts an episode (its
-    recurrent state was reset, so nothing flows back to the step before)."""
-    obs = Obs.cat(steps)
+    (:meth:`Obs.cat`, without the fields in ``skip``: e.g. ``f_img``, whose maps
+    ``ImageReducer.sequence`` takes from each step) and ``keep (T, B)`` bool, False where a step
+    starts an episode (its recurrent state was reset, so nothing flows back to the step before)."""
+    obs = Obs.cat(steps, skip)
     return obs, ~obs.episode_start.view(len(steps), -1)
 
 

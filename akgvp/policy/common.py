@@ -95,42 +95,56 @@ class Conv1x1(Recorded, nn.Conv2d):
 
     def forward(self, x: Tensor) -> Tensor:
         if self.replaying:
-            return _ReplayedConv1x1.apply(x, self.weight, self.bias, *(it[0] for it in self.take(x.shape[0])))
+            return self.replay([x])
         y = conv1x1(self, x)
         if self.acting:
             self.record(y)
         return y
 
+    def replay(self, xs: list[Tensor]) -> Tensor:
+        """The recorded outputs for the inputs ``xs`` (blocks of rows, e.g. one per rollout step,
+        so that a rollout's inputs need not be concatenated), with the conv's gradients."""
+        ys = [it[0] for it in self.take(sum(x.shape[0] for x in xs))]
+        return _ReplayedConv1x1.apply(self.weight, self.bias, len(xs), *xs, *ys)
+
 
 class _ReplayedConv1x1(torch.autograd.Function):
-    """:class:`Conv1x1`'s recorded outputs (concatenated) with the conv's gradients, each over all
-    rows at once: as matmuls on small maps (what :func:`conv1x1` computes there), else by
-    ``aten.convolution_backward``."""
+    """:class:`Conv1x1`'s recorded outputs ``ys`` (concatenated) with the conv's gradients for the
+    input blocks ``xs``: on small maps as matmuls over all rows at once (what :func:`conv1x1`
+    computes there), else by ``aten.convolution_backward`` per block (a big block of 7x7 maps
+    is slower in one call than in blocks of one rollout step)."""
 
     @staticmethod
-    def forward(ctx, x: Tensor, weight: Tensor, bias: Tensor | None, *ys: Tensor) -> Tensor:
-        ctx.save_for_backward(x, weight)
-        ctx.has_bias, ctx.n_ys = bias is not None, len(ys)
-        return torch.cat(ys)
+    def forward(ctx, weight: Tensor, bias: Tensor | None, n_x: int, *xs_ys: Tensor) -> Tensor:
+        ctx.save_for_backward(weight, *xs_ys[:n_x])
+        ctx.has_bias, ctx.n_x, ctx.n_ys = bias is not None, n_x, len(xs_ys) - n_x
+        return torch.cat(xs_ys[n_x:])
 
     @staticmethod
     def backward(ctx, grad: Tensor):
-        x, w = ctx.saved_tensors
-        need_x, need_w, need_b = ctx.needs_input_grad[:3]
-        need_b = need_b and ctx.has_bias
+        w, *xs = ctx.saved_tensors
+        need_w, need_b = ctx.needs_input_grad[0], ctx.needs_input_grad[1] and ctx.has_bias
+        need_x = ctx.needs_input_grad[3:3 + ctx.n_x]
         g = grad.to(w.dtype)
-        b, c, h, wd = x.shape
-        o = w.shape[0]
-        if h * wd <= MATMUL_MAX_POSITIONS:
+        o, c = w.shape[:2]
+        if xs[0].shape[2] * xs[0].shape[3] <= MATMUL_MAX_POSITIONS:
             g2 = g.permute(0, 2, 3, 1).reshape(-1, o)
-            gx = (g2 @ w.view(o, c)).view(b, h, wd, c).permute(0, 3, 1, 2).to(x.dtype) if need_x else None
-            gw = (g2.t() @ x.permute(0, 2, 3, 1).reshape(-1, c).to(w.dtype)).view_as(w) if need_w else None
-            gb = g2.sum(0) if need_b else None
+            x2 = torch.cat([x.permute(0, 2, 3, 1).reshape(-1, c) for x in xs]).to(w.dtype)
+            gw = (g2.t() @ x2).view_as(w) if need_w else None
+            gx = (g2 @ w.view(o, c)) if any(need_x) else None
+            gxs = [None] * len(xs) if gx is None else [
+                p.view(x.shape[0], x.shape[2], x.shape[3], c).permute(0, 3, 1, 2).to(x.dtype)
+                for p, x in zip(gx.split([x[:, 0].numel() for x in xs]), xs, strict=True)]
         else:
-            gx, gw, gb = torch.ops.aten.convolution_backward(g, x.to(w.dtype), w, [o] if need_b else None, [1, 1], [0, 0], [1, 1],
-                                                             False, [0, 0], 1, [need_x, need_w, need_b])
-            gx = gx.to(x.dtype) if need_x else None
-        return (gx, gw, gb if need_b else None, *([None] * ctx.n_ys))
+            gw, gxs = None, []
+            for gi, x, nx in zip(g.split([x.shape[0] for x in xs]), xs, need_x, strict=True):
+                dx, dw, _ = torch.ops.aten.convolution_backward(gi, x.to(w.dtype), w, None, [1, 1], [0, 0], [1, 1], False, [0, 0], 1,
+                                                                [nx, need_w, False])
+                gxs.append(dx.to(x.dtype) if nx else None)
+                if need_w:
+                    gw = dw if gw is None else gw.add_(dw)
+        gb = g.sum((0, 2, 3)) if need_b else None
+        return (gw, gb, None, *[gx if nx else None for gx, nx in zip(gxs, need_x, strict=True)], *([None] * ctx.n_ys))
 
 
 class ImageReducer(nn.Module):
@@ -144,6 +158,11 @@ class ImageReducer(nn.Module):
 
     def forward(self, f_img: Tensor) -> Tensor:
         return F.relu(self.conv(f_img))
+
+    def sequence(self, f_imgs: list[Tensor]) -> Tensor:
+        """The image maps ``(T*B, 64, 7, 7)`` of a rollout being replayed, from each step's f_img
+        (not concatenated: at the paper's shapes a rollout's f_img is ~200 MB)."""
+        return F.relu(self.conv.replay(f_imgs))
 
 
 def one_hot_action(prev_action: Tensor, n_actions: int = 6) -> Tensor:

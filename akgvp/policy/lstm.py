@@ -1,9 +1,9 @@
 """The navigators' multi-layer LSTM: stepped while acting, replayed over a whole rollout in the
 recompute (:mod:`akgvp.replay`).
 
-Acting calls :meth:`LSTMStack.forward` once per step; it records each step's state in and out,
-and its cells (:class:`~akgvp.deferred.DeferredLinear`, so replayable linears) record their
-gate pre-activations. The learner's recompute calls :meth:`LSTMStack.sequence` once for the whole
+Acting calls :meth:`LSTMStack.forward` once per step; it records each step's state in and out
+and the gate activations it computed (its cells, :class:`~akgvp.deferred.DeferredLinear`, so
+replayable linears, record their products too). The learner's recompute calls :meth:`LSTMStack.sequence` once for the whole
 rollout: its forward returns the recorded outputs (nothing is multiplied again) and its backward
 (:class:`_LSTMSequence`) is back-propagation through time written out: per step only the
 recurrent product ``dgates_t @ W_hh`` (B rows), the rest as one product over all T*B rows per
@@ -51,16 +51,19 @@ class LSTMStack(Recorded, nn.Module):
         if self.replaying:  # a step-by-step recompute: computed here again (the cells replay their products)
             self.take(x.shape[0])
         h_in, c_in = h, c
-        hs, cs = [], []
+        hs, cs, acts = [], [], []
         for i, cell in enumerate(self.cells):
             gi, gf, gg, go = cell(x, h[:, i]).chunk(4, 1)
-            ci = torch.sigmoid(gf) * c[:, i] + torch.sigmoid(gi) * torch.tanh(gg)
-            x = torch.sigmoid(go) * torch.tanh(ci)
+            a = (torch.sigmoid(gi), torch.sigmoid(gf), torch.tanh(gg), torch.sigmoid(go))
+            ci = a[1] * c[:, i] + a[0] * a[2]
+            tc = torch.tanh(ci)
+            x = a[3] * tc
             hs.append(x)
             cs.append(ci)
+            acts += [*a, tc]
         h, c = torch.stack(hs, 1), torch.stack(cs, 1)
         if self.acting:
-            self.record(h_in, c_in, h, c)
+            self.record(h_in, c_in, h, *acts)
         return x, h, c
 
     def sequence(self, x: Tensor, keep: Tensor) -> Tensor:
@@ -70,41 +73,38 @@ class LSTMStack(Recorded, nn.Module):
         if not self.replaying:
             raise RuntimeError("LSTMStack.sequence replays an acting pass: call it inside Recording.replaying")
         rows = keep.numel()
-        h_in, c_in, h_out, c_out = self.take_stacked(rows)
-        pres = [torch.cat([it[0] for it in cell.take(rows)]) for cell in self.cells]
-        params = [*pres, *(c.weight for c in self.cells), *(c.bias for c in self.cells)]
-        return _LSTMSequence.apply(x, keep, h_in, c_in, h_out, c_out, *params)
-
-
-def _gates(pre: Tensor, hidden: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    gi, gf, gg, go = pre.float().split(hidden, -1)
-    return torch.sigmoid(gi), torch.sigmoid(gf), torch.tanh(gg), torch.sigmoid(go)
+        h_in, c_in, h_out, *acts = self.take_stacked(rows)
+        for cell in self.cells:  # their products are in ``acts`` already
+            cell.take(rows)
+        params = [*acts, *(c.weight for c in self.cells), *(c.bias for c in self.cells)]
+        return _LSTMSequence.apply(x, keep, h_in, c_in, h_out, *params)
 
 
 class _LSTMSequence(torch.autograd.Function):
     """Forward: the recorded top-layer outputs. Backward: BPTT over the recorded values (module
-    docstring). Inputs: ``x (T*B, I)``, ``keep (T, B)``, the recorded ``h_in, c_in, h_out, c_out
-    (T*B, L, H)``, then per layer the gate pre-activations ``(T*B, 4H)``, the weights and biases."""
+    docstring). Inputs: ``x (T*B, I)``, ``keep (T, B)``, the recorded ``h_in, c_in, h_out
+    (T*B, L, H)``, then per layer the five recorded activations ``(T*B, H)`` (gates i, f, g, o
+    and tanh of the new cell state), the weights and biases."""
 
     @staticmethod
-    def forward(ctx, x, keep, h_in, c_in, h_out, c_out, *params):
+    def forward(ctx, x, keep, h_in, c_in, h_out, *params):
         n = h_in.shape[1]
-        ctx.save_for_backward(x, keep, h_in, c_in, h_out, c_out, *params[:2 * n])
+        ctx.save_for_backward(x, keep, h_in, c_in, h_out, *params[:6 * n])
         ctx.n_layers = n
         return h_out[:, -1].clone()
 
     @staticmethod
     def backward(ctx, grad_y: Tensor):
-        x, keep, h_in, c_in, h_out, c_out, *rest = ctx.saved_tensors
+        x, keep, h_in, c_in, h_out, *rest = ctx.saved_tensors
         n = ctx.n_layers
-        pres, weights = rest[:n], rest[n:]
+        acts, weights = rest[:5 * n], rest[5 * n:]
         t_len, b = keep.shape
         kf = keep.to(torch.float32).unsqueeze(-1)
         g_out = grad_y.float().view(t_len, b, -1)
         g_w, g_b, g_x = [None] * n, [None] * n, None
         for layer in reversed(range(n)):
             x_l = x if layer == 0 else h_out[:, layer - 1]
-            g_pre = _layer_backward(g_out, pres[layer], c_in[:, layer], c_out[:, layer], weights[layer], kf)
+            g_pre = _layer_backward(g_out, acts[5 * layer:5 * layer + 5], c_in[:, layer], weights[layer], kf)
             w = weights[layer]
             inp = torch.cat([x_l.to(w.dtype), h_in[:, layer].to(w.dtype)], -1)
             g_w[layer], g_b[layer] = g_pre.t() @ inp, g_pre.sum(0)
@@ -113,16 +113,16 @@ class _LSTMSequence(torch.autograd.Function):
                 g_out = g_in.view(t_len, b, -1)
             else:
                 g_x = g_in.to(x.dtype) if ctx.needs_input_grad[0] else None
-        return (g_x, None, None, None, None, None, *([None] * n), *g_w, *g_b)
+        return (g_x, None, None, None, None, *([None] * 5 * n), *g_w, *g_b)
 
 
-def _layer_backward(g_out: Tensor, pre: Tensor, c_prev: Tensor, c: Tensor, weight: Tensor, keep: Tensor) -> Tensor:
+def _layer_backward(g_out: Tensor, acts: list[Tensor], c_prev: Tensor, weight: Tensor, keep: Tensor) -> Tensor:
     """One layer's gate-pre-activation gradients ``(T*B, 4H)`` from the gradients of its outputs
     ``g_out (T, B, H)``: the recurrence backwards in time, ``keep (T, B, 1)`` cutting it where a
-    row was reset."""
+    row was reset. ``acts``: the gates i, f, g, o and tanh(c) of every step, ``(T*B, H)`` each."""
     t_len, b, hidden = g_out.shape
-    i, f, g, o = (v.view(t_len, b, hidden) for v in _gates(pre, hidden))
-    c_prev, tc = c_prev.float().view(t_len, b, hidden), torch.tanh(c.float()).view(t_len, b, hidden)
+    i, f, g, o, tc = (v.float().view(t_len, b, hidden) for v in acts)
+    c_prev = c_prev.float().view(t_len, b, hidden)
     k_ifg = torch.stack([g * i * (1 - i), c_prev * f * (1 - f), i * (1 - g * g)], 2)  # d pre / dc, gates i, f, g
     k_o = tc * o * (1 - o)  # d pre_o / dh
     dc_dh = o * (1 - tc * tc)

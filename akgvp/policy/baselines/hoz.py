@@ -156,11 +156,12 @@ class HOZNavigator(Navigator):
         f_gra, hl2, info = self.controller.forward_visible(hl, obs.visible)
         return f_gra, {HL_PREFIX + k: v for k, v in hl2.items()}, dict(info)
 
-    def _fuse(self, obs: Obs, f_gra: Tensor) -> Tensor:
-        """The fused input of the LSTM, ``(R, 64 side^2)`` for the R rows of ``obs``."""
+    def _fuse(self, obs: Obs, f_gra: Tensor, img: Tensor | None = None) -> Tensor:
+        """The fused input of the LSTM, ``(R, 64 side^2)`` for the R rows of ``obs`` (``img``: the
+        image map, if computed already)."""
         scene, side = F.one_hot(obs.room_type, len(ROOM_TYPES)).float(), self.dims.img_size
         maps = [
-            self.img_dropout(self.img(obs.f_img)),
+            self.img_dropout(self.img(obs.f_img) if img is None else img),
             self.target(detection_rows(obs, self.dims.n_categories)),
             tile(self.act(obs), side),
             tile(scene, side),
@@ -181,6 +182,7 @@ class HOZNavigator(Navigator):
         maps and fusion over all T*B rows, the LSTM replayed."""
         if not is_replaying(self.core.lstm):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps)
-        logits, value = self.core.sequence(self._fuse(obs, self.controller.sequence(keep)), keep)
+        obs, keep = rollout_rows(steps, skip=("f_img",))
+        f_gra, img = self.controller.sequence(keep), self.img.sequence([o.f_img for o in steps])
+        logits, value = self.core.sequence(self._fuse(obs, f_gra, img), keep)
         return self._gate(logits, obs).view(*keep.shape, -1), value.view(keep.shape)

@@ -127,11 +127,11 @@ class LSTDENavigator(Recorded, Navigator):
         state.update(initial_prior_state(self.priors, obs.room_type, self.opts.memory))
         return state
 
-    def _maps(self, obs: Obs, w: Tensor) -> dict[str, Tensor]:
-        """Input maps from the prior's weights ``w (B, 22)``: img ``(B, 64, 7, 7)``, exp and ind
-        ``(B, 22, 7, 7)``, act ``(B, 10, 7, 7)``."""
+    def _maps(self, obs: Obs, w: Tensor, img: Tensor | None = None) -> dict[str, Tensor]:
+        """Input maps from the prior's weights ``w (B, 22)``: img ``(B, 64, 7, 7)`` (``img``, if
+        computed already), exp and ind ``(B, 22, 7, 7)``, act ``(B, 10, 7, 7)``."""
         rows = detection_rows(obs, self.dims.n_categories, self.text_rows)
-        return {"img": self.img(obs.f_img), "exp": self.exp_maps(rows * w.unsqueeze(-1)),
+        return {"img": self.img(obs.f_img) if img is None else img, "exp": self.exp_maps(rows * w.unsqueeze(-1)),
                 "ind": self.ind_maps(rows), "act": tile(self.act(obs), self.dims.img_size)}
 
     def _train_maps(self, maps: dict[str, Tensor], rows: int, device: torch.device) -> dict[str, Tensor]:
@@ -177,9 +177,9 @@ class LSTDENavigator(Recorded, Navigator):
         fusion and heads over all T*B rows, the LSTM replayed."""
         if not (self.training and self.replaying):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps)
+        obs, keep = rollout_rows(steps, skip=("f_img",))
         (w,) = self.take_stacked(obs.batch_size)
-        maps = self._train_maps(self._maps(obs, w), obs.batch_size, obs.target.device)
+        maps = self._train_maps(self._maps(obs, w, self.img.sequence([o.f_img for o in steps])), obs.batch_size, obs.target.device)
         logits, value = self.core.sequence(self._fuse(maps), keep)
         return self._gate(logits, obs).view(*keep.shape, -1), value.view(keep.shape)
 

@@ -83,10 +83,11 @@ class BaselineNavigator(Navigator):
     def initial_state(self, obs: Obs) -> State:
         return self.core.initial_state(obs.batch_size, obs.target.device)
 
-    def _fuse(self, obs: Obs) -> Tensor:
-        """The fused input of the LSTM, ``(R, 64 side^2)`` for the R rows of ``obs``."""
+    def _fuse(self, obs: Obs, img: Tensor | None = None) -> Tensor:
+        """The fused input of the LSTM, ``(R, 64 side^2)`` for the R rows of ``obs`` (``img``: the
+        image map, if computed already)."""
         maps = [
-            self.img_dropout(self.img(obs.f_img)),
+            self.img_dropout(self.img(obs.f_img) if img is None else img),
             self.target(detection_rows(obs, self.dims.n_categories)),
             tile(self.act(obs), self.dims.img_size),
         ]
@@ -100,6 +101,6 @@ class BaselineNavigator(Navigator):
         """The rollout being replayed: maps and fusion over all T*B rows, the LSTM replayed."""
         if not is_replaying(self.core.lstm):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps)
-        logits, value = self.core.sequence(self._fuse(obs), keep)
+        obs, keep = rollout_rows(steps, skip=("f_img",))
+        logits, value = self.core.sequence(self._fuse(obs, self.img.sequence([o.f_img for o in steps])), keep)
         return logits.view(*keep.shape, -1), value.view(keep.shape)
