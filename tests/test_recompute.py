@@ -18,7 +18,7 @@ from torch import nn
 
 from akgvp.graph.observe import view_features
 from akgvp.policy import create_navigator, navigator_names
-from akgvp.policy.base import Navigator
+from akgvp.policy.base import Navigator, navigator_class
 from akgvp.policy.priors import build_priors
 from akgvp.policy.unfrozen import EncoderInTheLoop
 from akgvp.replay import Dropout, Recording, dropout
@@ -29,7 +29,8 @@ from akgvp.rl.sensors import ObservationBuilder
 torch.set_num_threads(1)
 
 #: Small, but two LSTM layers (the layer loop of the recurrence's backward) and dropout on.
-OPTIONS = {"embclip": {"hidden": 16}, "hoz": {"zones": 2}, "random": {}, "random-walk-gated": {}}
+SMALL = {"hidden": 16, "lstm_layers": 2}
+OPTIONS = {"hoz": {"zones": 2}}
 #: 6-step rollouts of 4-step episodes: episodes start in the middle of every rollout.
 CFG = RunConfig(train=TrainConfig(envs_per_worker=4, rollout=6, max_episode_steps=4), seed=3)
 
@@ -39,7 +40,8 @@ def _navigator(name: str) -> tuple:
     store = ToyStore(world)
     builder = ObservationBuilder(world, store, view_features(world, store.object_features))
     torch.manual_seed(0)
-    opts = OPTIONS.get(name, {"hidden": 16, "lstm_layers": 2})
+    fields = navigator_class(name).Options.model_fields
+    opts = {**{k: v for k, v in SMALL.items() if k in fields}, **OPTIONS.get(name, {})}
     nav = create_navigator(name, builder.dims, opts, graphs=toy_graphs(12, 3), train_world=world, priors=build_priors(world))
     return world, builder, nav
 
@@ -101,7 +103,7 @@ def test_recomputed_rollout_gives_the_taped_loss_and_gradients(name):
     ref = _rollout_gradients(world, builder, nav, taped=True)
     _assert_same(ref, _rollout_gradients(world, builder, nav, taped=False))
     grads = ref[-1][1]
-    if name not in ("random-walk-gated",):
+    if len(grads) > 1:  # not a diagnostic row that learns nothing (a zero anchor)
         assert sum(float(g.abs().sum()) > 0 for g in grads.values()) > len(grads) // 2
     for k in ("controller.adapt.lam", "navigator.controller.adapt.lam"):
         if k in grads:  # eq. 4's lambda is trained through the recurrence of the graph
