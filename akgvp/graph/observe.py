@@ -99,4 +99,4 @@ def view_features(world: World, object_features: np.ndarray, detector: Detector 
     as eq. 4 uses it): ``(G, D)`` float32 mean of f_obj over the goal categories visible in the
     view, and ``has_object (G,)`` bool (False and a zero row when the view sees none)."""
     w = view_weights(world, detector)
-    return (w @ _check_objects(object_features)).astype(np.float32), w.sum(1) > 0
+    return (w @ _check_objects(object_features)).astype(np.float32, copy=False), w.sum(1) > 0

@@ -64,7 +64,9 @@ def cooccurrence_alpha(masks: list[np.ndarray]) -> np.ndarray:
     c = masks[0].shape[1]
     counts = np.zeros((c, c), dtype=np.float64)
     for m in masks:
-        m = np.asarray(m, dtype=np.float64)
+        if len(m) >= 1 << 24:
+            raise ValueError(f"cooccurrence_alpha: {len(m)} states in one scene, more than float32 counts exactly")
+        m = np.asarray(m, dtype=np.float32)  # 0/1 products: float32 sums are exact below 2**24 (and BLAS's float32 path is ~100x faster here)
         counts += m.T @ m
     alpha = counts + 1.0
     np.fill_diagonal(alpha, 0.0)

@@ -140,19 +140,26 @@ class TrainingContext:
 
     def make_navigator(self) -> Navigator:
         """A fresh navigator (weights from the torch RNG: seed first for reproducibility)."""
-        nc = self.cfg.navigator
-        try:
-            nav = create_navigator(nc.name, self.dims, nc.options, **self.context)
-        except MissingArtifact as e:
-            raise InputError(self.context["graphs_dir"], "graphs", f"{e} (run `akgvp graph build`)", "missing") from None
-        return nav if self.cfg.encoder.frozen else EncoderInTheLoop(nav, self.trainable_trunk())
+        return build_navigator(self.cfg, self.dims, self.context)
 
-    def trainable_trunk(self) -> torch.nn.Module:
-        """The encoder's image trunk with gradients on (Table III "frozen: no"), same weights as the store."""
-        from ..encoders import create_encoder
 
-        e = self.cfg.encoder
-        return create_encoder(e.name, e.weights, e.resolved_scale(self.cfg.profile), run_paths(self.cfg).pretrained).unfreeze()
+def build_navigator(cfg: RunConfig, dims: InputDims, context: dict) -> Navigator:
+    """The run's navigator for inputs of ``dims`` with the artifacts ``context``
+    (:func:`navigator_context`); weights from the torch RNG."""
+    nc = cfg.navigator
+    try:
+        nav = create_navigator(nc.name, dims, nc.options, **context)
+    except MissingArtifact as e:
+        raise InputError(context["graphs_dir"], "graphs", f"{e} (run `akgvp graph build`)", "missing") from None
+    return nav if cfg.encoder.frozen else EncoderInTheLoop(nav, trainable_trunk(cfg))
+
+
+def trainable_trunk(cfg: RunConfig) -> torch.nn.Module:
+    """The encoder's image trunk with gradients on (Table III "frozen: no"), same weights as the store."""
+    from ..encoders import create_encoder
+
+    e = cfg.encoder
+    return create_encoder(e.name, e.weights, e.resolved_scale(cfg.profile), run_paths(cfg).pretrained).unfreeze()
 
 
 def navigator_context(cfg: RunConfig, train_world: World) -> dict:
@@ -177,9 +184,20 @@ def navigator_context(cfg: RunConfig, train_world: World) -> dict:
 
 def open_training(cfg: RunConfig) -> TrainingContext:
     """Open the training split of the run's world with everything a navigator needs."""
-    paths = run_paths(cfg)
-    world = World.open(paths.scenes, get_profile(cfg.profile).scenes("train"))
+    world = open_train_world(cfg)
     return TrainingContext(cfg, world, open_builder(cfg, world, held_out(cfg)), navigator_context(cfg, world))
+
+
+def open_train_world(cfg: RunConfig) -> World:
+    """The training split of the run's world (its scenes only)."""
+    return World.open(run_paths(cfg).scenes, get_profile(cfg.profile).scenes("train"))
+
+
+def open_navigator(cfg: RunConfig, dims: InputDims) -> Navigator:
+    """The run's navigator for an evaluation whose builder gives ``dims`` (the training split's
+    are the same: one encoder): the training split's artifacts without its observation builder
+    (its features, detections and eq.-1 view features), which a trained navigator does not need."""
+    return build_navigator(cfg, dims, navigator_context(cfg, open_train_world(cfg)))
 
 
 def open_episodes(cfg: RunConfig, split: str) -> tuple[list[Episode], World, ObservationBuilder]:

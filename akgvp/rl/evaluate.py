@@ -241,13 +241,13 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     work leaves free, :func:`akgvp.rl.layout.eval_threads`). ``only``: just these indices of the
     list, each with its own noise, primary reading only (the metrics are then of those episodes
     alone; ``akgvp.viz``'s replays)."""
-    from .context import open_episodes, open_training
+    from .context import open_episodes, open_navigator
 
     ckpt = load_checkpoint(checkpoint)
-    model = open_training(cfg).make_navigator()
+    episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
+    model = open_navigator(cfg, builder.dims)
     load_model_state(model, ckpt, checkpoint, cfg.navigator.name)
     model.to(resolve_device(cfg.train.device))
-    episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     ids = None
     if only is not None:
         ids = sorted(set(only))
