@@ -67,6 +67,8 @@ from akgvp.seeding import rng  # noqa: E402
 
 #: (f_img channels, f_img side, rollout) of each shape set.
 SHAPES = {"demo": (512, 2, 10), "paper": (2048, 7, 30)}
+#: Envs per worker (the specs' ``envs_per_worker``).
+DEFAULT_ENVS = 16
 
 
 class RandomStore:
@@ -376,7 +378,7 @@ def main() -> None:
                     help="WORKERSxTHREADS (Hogwild workers on one model), e.g. 1x1 1x2 2x1, or Nrun: N independent 1-thread runs side by side")
     ap.add_argument("--steps", type=int, default=6400,
                     help="training env steps per measurement (paper shapes: x3); 2x1 splits them over its workers, so fewer make its figure noisy")
-    ap.add_argument("--envs", type=int, default=16, help="envs per worker")
+    ap.add_argument("--envs", type=int, default=DEFAULT_ENVS, help="envs per worker")
     ap.add_argument("--no-bf16", dest="bf16", action="store_false", help="skip the bf16 autocast measurements")
     ap.add_argument("--eval-episodes", type=int, default=1024,
                     help="evaluation episodes (with few, the batch runs mostly part-empty at the end of the list)")

@@ -188,3 +188,19 @@ def test_evaluation_rows_do_not_depend_on_the_thread_count():
         with torch_threads(n):
             runs.append(run_episodes(nav, world, builder, episodes, EvalConfig(max_steps=15, batch=8), seed=0)[0])
     assert runs[0] == runs[1]
+
+
+def test_clip_grad_norm_is_torchs_bit_for_bit_below_at_and_above_the_limit():
+    from akgvp.rl.a3c import clip_grad_norm
+
+    g = torch.Generator().manual_seed(0)
+    base = [torch.randn(30, 20, generator=g) * 0.01, torch.randn(7, generator=g) * 0.01]
+    norm = float(torch.linalg.vector_norm(torch.cat([t.reshape(-1) for t in base])))
+    # norm + 5e-7: under the limit, yet torch's coefficient max / (norm + 1e-6) < 1 still scales
+    for limit in (norm * 10, norm + 5e-7, norm, norm / 10):
+        ours, ref = ([torch.nn.Parameter(t.clone()) for t in base] for _ in range(2))
+        for p, t in zip([*ours, *ref], [*base, *base], strict=True):
+            p.grad = t.clone()
+        clip_grad_norm(ours, limit)
+        torch.nn.utils.clip_grad_norm_(ref, limit)
+        assert all(torch.equal(a.grad, b.grad) for a, b in zip(ours, ref, strict=True)), limit

@@ -107,6 +107,17 @@ class SharedAdam:
         return self
 
 
+def clip_grad_norm(params: list[torch.nn.Parameter], max_norm: float) -> torch.Tensor:
+    """``torch.nn.utils.clip_grad_norm_(params, max_norm)`` (its total norm and its scaling,
+    ``clip_grads_with_norm_``), without the pass that multiplies every gradient by exactly 1.0
+    when the norm is under the limit (torch keeps it to avoid a device sync; on the CPU, and with
+    a learner that syncs at every step anyway, it is a pass over all gradients for nothing)."""
+    total = torch.nn.utils.get_total_norm([p.grad for p in params if p.grad is not None], 2.0)
+    if bool(max_norm / (total + 1e-6) < 1.0):  # torch's clip coefficient, before its clamp at 1
+        torch.nn.utils.clip_grads_with_norm_(params, max_norm, total)
+    return total
+
+
 def chunk_seed(seed: int, worker: int, chunk: int) -> int:
     """The seed of one worker's chunk (independent streams via :func:`akgvp.seeding.rng`)."""
     return int(rng(seed, "a3c", worker, chunk).integers(2**31 - 1))
@@ -260,7 +271,7 @@ class Learner:
         if self.local is not self.shared:
             pull_weights(self.local, self.shared)
         loss = self.gradients()
-        torch.nn.utils.clip_grad_norm_(self.local.parameters(), self.tc.grad_clip)
+        clip_grad_norm(list(self.local.parameters()), self.tc.grad_clip)
         if self.local is not self.shared:
             push_grads(self.local, self.shared)
         self.optimizer.step()
