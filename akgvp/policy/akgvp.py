@@ -19,16 +19,7 @@ from pydantic import Field
 from torch import Tensor
 
 from ..replay import is_replaying
-from .base import (
-    InputDims,
-    Navigator,
-    NavigatorOptions,
-    NavOutput,
-    Obs,
-    State,
-    register_navigator,
-    rollout_rows,
-)
+from .base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from .common import (
     ACT_EMBED,
     DROPOUT,
@@ -193,7 +184,7 @@ class AKGVPBase(Navigator):
         T*B rows at once, the LSTM's recurrence replayed (:meth:`LSTMStack.sequence`)."""
         if not is_replaying(self.core.lstm):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps, skip=("f_img",))
+        obs, keep = self.rollout_rows(steps, skip=("f_img",))
         f_gra = None if self.controller is None else self.controller.sequence(keep)
         img = self.img.sequence([o.f_img for o in steps]) if self.opts.use_img else None
         maps = self._train_maps(self._maps(obs, f_gra, img), obs.batch_size, obs.target.device)

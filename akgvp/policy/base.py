@@ -146,6 +146,16 @@ class Navigator(nn.Module, abc.ABC):
             state = out.state
         return torch.stack(logits), torch.stack(values)
 
+    @staticmethod
+    def rollout_rows(steps: list[Obs], skip: tuple[str, ...] = ()) -> tuple[Obs, Tensor]:
+        """For a batched :meth:`sequence`: the rollout as one :class:`Obs` of T*B rows
+        (:meth:`Obs.cat`, without the fields in ``skip``: e.g. ``f_img``, whose maps
+        ``ImageReducer.sequence`` takes from each step) and ``keep (T, B)`` bool, False where a
+        step starts an episode (its recurrent state was reset, so nothing flows back to the step
+        before)."""
+        obs = Obs.cat(steps, skip)
+        return obs, ~obs.episode_start.view(len(steps), -1)
+
     def _reset_rows(self, obs: Obs, state: State) -> State:
         """``state`` with the rows whose episode starts replaced by :meth:`initial_state` of
         those rows only (per-row, so the same values as a full-batch initial state; out of place,
@@ -159,15 +169,6 @@ class Navigator(nn.Module, abc.ABC):
             dtype = torch.promote_types(v.dtype, fresh[k].dtype)
             out[k] = v.to(dtype).index_put((rows,), fresh[k].to(dtype))
         return out
-
-
-def rollout_rows(steps: list[Obs], skip: tuple[str, ...] = ()) -> tuple[Obs, Tensor]:
-    """For a batched :meth:`Navigator.sequence`: the rollout as one :class:`Obs` of T*B rows
-    (:meth:`Obs.cat`, without the fields in ``skip``: e.g. ``f_img``, whose maps
-    ``ImageReducer.sequence`` takes from each step) and ``keep (T, B)`` bool, False where a step
-    starts an episode (its recurrent state was reset, so nothing flows back to the step before)."""
-    obs = Obs.cat(steps, skip)
-    return obs, ~obs.episode_start.view(len(steps), -1)
 
 
 _REGISTRY: dict[str, type[Navigator]] = {}

@@ -8,16 +8,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import Tensor, nn
 
-from ..base import (
-    InputDims,
-    Navigator,
-    NavigatorOptions,
-    NavOutput,
-    Obs,
-    State,
-    register_navigator,
-    rollout_rows,
-)
+from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import RELEASED_REWARD
 
 
@@ -99,7 +90,7 @@ class EmbCLIPNavigator(Navigator):
         rows, only ``h @ W_hh`` step by step (``nn.GRU``'s equations, gates r, z, n; rows whose
         episode starts get the zero state, as :meth:`initial_state`). ``nn.GRU`` over the sequence
         cannot reset rows in its middle."""
-        obs, keep = rollout_rows(steps)
+        obs, keep = self.rollout_rows(steps)
         gru = self.gru
         gi = F.linear(self.encode(obs), gru.weight_ih_l0, gru.bias_ih_l0).view(*keep.shape, -1)
         h = gi.new_zeros(keep.shape[1], self.opts.hidden) if state is None else state["h"][:, 0]

@@ -12,16 +12,7 @@ from torch import Tensor
 
 from ...constants import ROOM_TYPES
 from ...replay import is_replaying
-from ..base import (
-    InputDims,
-    Navigator,
-    NavigatorOptions,
-    NavOutput,
-    Obs,
-    State,
-    register_navigator,
-    rollout_rows,
-)
+from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import (
     ACT_EMBED,
     DROPOUT,
@@ -182,7 +173,7 @@ class HOZNavigator(Navigator):
         maps and fusion over all T*B rows, the LSTM replayed."""
         if not is_replaying(self.core.lstm):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps, skip=("f_img",))
+        obs, keep = self.rollout_rows(steps, skip=("f_img",))
         f_gra, img = self.controller.sequence(keep), self.img.sequence([o.f_img for o in steps])
         logits, value = self.core.sequence(self._fuse(obs, f_gra, img), keep)
         return self._gate(logits, obs).view(*keep.shape, -1), value.view(keep.shape)

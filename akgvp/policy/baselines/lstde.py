@@ -10,16 +10,7 @@ from pydantic import Field
 from torch import Tensor
 
 from ...replay import Recorded
-from ..base import (
-    InputDims,
-    Navigator,
-    NavigatorOptions,
-    NavOutput,
-    Obs,
-    State,
-    register_navigator,
-    rollout_rows,
-)
+from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import (
     ACT_EMBED,
     DROPOUT,
@@ -177,7 +168,7 @@ class LSTDENavigator(Recorded, Navigator):
         fusion and heads over all T*B rows, the LSTM replayed."""
         if not (self.training and self.replaying):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps, skip=("f_img",))
+        obs, keep = self.rollout_rows(steps, skip=("f_img",))
         (w,) = self.take_stacked(obs.batch_size)
         maps = self._train_maps(self._maps(obs, w, self.img.sequence([o.f_img for o in steps])), obs.batch_size, obs.target.device)
         logits, value = self.core.sequence(self._fuse(maps), keep)

@@ -9,16 +9,7 @@ from pydantic import Field
 from torch import Tensor
 
 from ...replay import is_replaying
-from ..base import (
-    InputDims,
-    Navigator,
-    NavigatorOptions,
-    NavOutput,
-    Obs,
-    State,
-    register_navigator,
-    rollout_rows,
-)
+from ..base import InputDims, Navigator, NavigatorOptions, NavOutput, Obs, State, register_navigator
 from ..common import (
     ACT_EMBED,
     DROPOUT,
@@ -101,6 +92,6 @@ class BaselineNavigator(Navigator):
         """The rollout being replayed: maps and fusion over all T*B rows, the LSTM replayed."""
         if not is_replaying(self.core.lstm):
             return super().sequence(steps, state)
-        obs, keep = rollout_rows(steps, skip=("f_img",))
+        obs, keep = self.rollout_rows(steps, skip=("f_img",))
         logits, value = self.core.sequence(self._fuse(obs, self.img.sequence([o.f_img for o in steps])), keep)
         return logits.view(*keep.shape, -1), value.view(keep.shape)
