@@ -35,11 +35,11 @@ ROOT = Path(__file__).resolve().parents[1]
 STEPS = (
     ("akgvp.harness.cli", "load"),
     ("akgvp.harness.runner", "Tracking.__init__"),
-    ("akgvp.harness.runner", "identify"),
-    ("akgvp.harness.claims", "decide"),
+    ("akgvp.provenance", "identify"),
+    ("akgvp.harness.leases", "decide"),
     ("akgvp.harness.runner", "RunTracker.start"),
     ("akgvp.harness.tracking", "provenance_tags"),
-    ("akgvp.harness.conventions", "run_datasets"),
+    ("akgvp.harness.identity", "run_datasets"),
     ("akgvp.harness.runner", "run_one"),
     ("akgvp.rl.train", "open_training"),
     ("akgvp.rl.train", "SharedAdam.__init__"),
@@ -75,10 +75,10 @@ class Timeline:
         for p in parents:
             owner = getattr(owner, p, None)
             if owner is None:
-                return
+                break
         fn = getattr(owner, name, None)
-        if fn is None:
-            return
+        if fn is None:  # a renamed step would otherwise drop out of the split unnoticed
+            sys.exit(f"benchmarks/run_overhead.py: STEPS names {module}.{path}, which does not exist")
         label = path
 
         @functools.wraps(fn)
