@@ -35,13 +35,13 @@ OPTIONS = {"hoz": {"zones": 2}}
 CFG = RunConfig(train=TrainConfig(envs_per_worker=4, rollout=6, max_episode_steps=4), seed=3)
 
 
-def _navigator(name: str) -> tuple:
+def _navigator(name: str, extra: dict | None = None) -> tuple:
     world = toy_world()
     store = ToyStore(world)
     builder = ObservationBuilder(world, store, view_features(world, store.object_features))
     torch.manual_seed(0)
     fields = navigator_class(name).Options.model_fields
-    opts = {**{k: v for k, v in SMALL.items() if k in fields}, **OPTIONS.get(name, {})}
+    opts = {**{k: v for k, v in SMALL.items() if k in fields}, **OPTIONS.get(name, {}), **(extra or {})}
     nav = create_navigator(name, builder.dims, opts, graphs=toy_graphs(12, 3), train_world=world, priors=build_priors(world))
     return world, builder, nav
 
@@ -108,6 +108,19 @@ def test_recomputed_rollout_gives_the_taped_loss_and_gradients(name):
     for k in ("controller.adapt.lam", "navigator.controller.adapt.lam"):
         if k in grads:  # eq. 4's lambda is trained through the recurrence of the graph
             assert float(grads[k].abs()) > 0
+
+
+GATED = sorted(n for n in navigator_names() if "hard_done_mask" in navigator_class(n).Options.model_fields)
+
+
+@pytest.mark.parametrize("name", GATED)
+def test_the_departures_options_are_recomputed_as_they_acted(name):
+    """The hard Done mask and the other reading of the previous action (one-hot <-> the previous
+    step's probabilities) change the logits the recompute must reproduce."""
+    flipped = {"one-hot": "probs", "probs": "one-hot"}[navigator_class(name).Options.model_fields["prev_action"].default]
+    world, builder, nav = _navigator(name, {"hard_done_mask": True, "prev_action": flipped})
+    _assert_same(_rollout_gradients(world, builder, nav, taped=True, updates=2),
+                 _rollout_gradients(world, builder, nav, taped=False, updates=2))
 
 
 def test_under_bf16_autocast_the_recompute_gives_the_taped_gradients_to_bf16_precision():
