@@ -27,7 +27,8 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..constants import DONE
-from ..deferred import DeferredLinear
+from ..replay import Dropout, RandomKeep, Recorded  # noqa: F401  (Dropout, RandomKeep: the navigators' building blocks)
+from .lstm import LSTMStack  # noqa: F401  (re-exported: the navigators' core)
 
 #: Hidden size of the LSTM (released code ``--hidden-state-sz 512``).
 HIDDEN: int = 512
@@ -79,9 +80,71 @@ def conv1x1(conv: nn.Conv2d, x: Tensor) -> Tensor:
     maps (the same function, sums in another order; a channels-last view of the result)."""
     b, c, h, w = x.shape
     if h * w > MATMUL_MAX_POSITIONS:
-        return conv(x)
+        return F.conv2d(x, conv.weight, conv.bias)
     y = F.linear(x.permute(0, 2, 3, 1).reshape(-1, c), conv.weight.view(conv.out_channels, c), conv.bias)
     return y.view(b, h, w, -1).permute(0, 3, 1, 2)
+
+
+class Conv1x1(Recorded, nn.Conv2d):
+    """A 1x1 ``nn.Conv2d`` (same parameters and state-dict keys) computed by :func:`conv1x1`; it
+    records its output while acting and replays it in the learner's recompute
+    (:mod:`akgvp.replay`), so its product is computed once per rollout step, not twice."""
+
+    def __init__(self, in_channels: int, out_channels: int):
+        super().__init__(in_channels, out_channels, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.replaying:
+            return self.replay([x])
+        y = conv1x1(self, x)
+        if self.acting:
+            self.record(y)
+        return y
+
+    def replay(self, xs: list[Tensor]) -> Tensor:
+        """The recorded outputs for the inputs ``xs`` (blocks of rows, e.g. one per rollout step,
+        so that a rollout's inputs need not be concatenated), with the conv's gradients."""
+        ys = [it[0] for it in self.take(sum(x.shape[0] for x in xs))]
+        return _ReplayedConv1x1.apply(self.weight, self.bias, len(xs), *xs, *ys)
+
+
+class _ReplayedConv1x1(torch.autograd.Function):
+    """:class:`Conv1x1`'s recorded outputs ``ys`` (concatenated) with the conv's gradients for the
+    input blocks ``xs``: on small maps as matmuls over all rows at once (what :func:`conv1x1`
+    computes there), else by ``aten.convolution_backward`` per block (a big block of 7x7 maps
+    is slower in one call than in blocks of one rollout step)."""
+
+    @staticmethod
+    def forward(ctx, weight: Tensor, bias: Tensor | None, n_x: int, *xs_ys: Tensor) -> Tensor:
+        ctx.save_for_backward(weight, *xs_ys[:n_x])
+        ctx.has_bias, ctx.n_x, ctx.n_ys = bias is not None, n_x, len(xs_ys) - n_x
+        return torch.cat(xs_ys[n_x:])
+
+    @staticmethod
+    def backward(ctx, grad: Tensor):
+        w, *xs = ctx.saved_tensors
+        need_w, need_b = ctx.needs_input_grad[0], ctx.needs_input_grad[1] and ctx.has_bias
+        need_x = ctx.needs_input_grad[3:3 + ctx.n_x]
+        g = grad.to(w.dtype)
+        o, c = w.shape[:2]
+        if xs[0].shape[2] * xs[0].shape[3] <= MATMUL_MAX_POSITIONS:
+            g2 = g.permute(0, 2, 3, 1).reshape(-1, o)
+            x2 = torch.cat([x.permute(0, 2, 3, 1).reshape(-1, c) for x in xs]).to(w.dtype)
+            gw = (g2.t() @ x2).view_as(w) if need_w else None
+            gx = (g2 @ w.view(o, c)) if any(need_x) else None
+            gxs = [None] * len(xs) if gx is None else [
+                p.view(x.shape[0], x.shape[2], x.shape[3], c).permute(0, 3, 1, 2).to(x.dtype)
+                for p, x in zip(gx.split([x[:, 0].numel() for x in xs]), xs, strict=True)]
+        else:
+            gw, gxs = None, []
+            for gi, x, nx in zip(g.split([x.shape[0] for x in xs]), xs, need_x, strict=True):
+                dx, dw, _ = torch.ops.aten.convolution_backward(gi, x.to(w.dtype), w, None, [1, 1], [0, 0], [1, 1], False, [0, 0], 1,
+                                                                [nx, need_w, False])
+                gxs.append(dx.to(x.dtype) if nx else None)
+                if need_w:
+                    gw = dw if gw is None else gw.add_(dw)
+        gb = g.sum((0, 2, 3)) if need_b else None
+        return (gw, gb, None, *[gx if nx else None for gx, nx in zip(gxs, need_x, strict=True)], *([None] * ctx.n_ys))
 
 
 class ImageReducer(nn.Module):
@@ -89,12 +152,17 @@ class ImageReducer(nn.Module):
 
     def __init__(self, in_channels: int = 2048, out_channels: int = IMG_REDUCED):
         super().__init__()
-        self.conv = nn.Conv2d(in_channels, out_channels, 1)
+        self.conv = Conv1x1(in_channels, out_channels)
         weights_init(self.conv)
         self.conv.weight.data.mul_(nn.init.calculate_gain("relu"))
 
     def forward(self, f_img: Tensor) -> Tensor:
-        return F.relu(conv1x1(self.conv, f_img))
+        return F.relu(self.conv(f_img))
+
+    def sequence(self, f_imgs: list[Tensor]) -> Tensor:
+        """The image maps ``(T*B, 64, 7, 7)`` of a rollout being replayed, from each step's f_img
+        (not concatenated: at the paper's shapes a rollout's f_img is ~200 MB)."""
+        return F.relu(self.conv.replay(f_imgs))
 
 
 def one_hot_action(prev_action: Tensor, n_actions: int = 6) -> Tensor:
@@ -158,45 +226,13 @@ class PointwiseFusion(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int = IMG_REDUCED, dropout: float = DROPOUT, side: int = GRID):
         super().__init__()
-        self.conv = nn.Conv2d(in_channels, out_channels, 1)
+        self.conv = Conv1x1(in_channels, out_channels)
         weights_init(self.conv)
-        self.dropout = nn.Dropout(dropout)
+        self.dropout = Dropout(dropout)
         self.out_dim = out_channels * side * side
 
     def forward(self, maps: Tensor) -> Tensor:
-        return self.dropout(F.relu(conv1x1(self.conv, maps))).flatten(1)
-
-
-class LSTMStack(nn.Module):
-    """A multi-layer LSTM stepped one time step at a time, ``x (B, I)``, ``h, c (B, L, H)``.
-
-    The same function as ``nn.LSTM(I, H, L)`` (gate order i, f, g, o; default uniform
-    ``+-1/sqrt(H)`` init; biases zeroed as the released code does), written as one fused
-    ``Linear([x, h] -> 4H)`` per layer: on CPU the backward of ``nn.LSTM`` called step by step
-    is ~8x slower than this (measured on this project's 2-core machine). The cells are
-    :class:`~akgvp.deferred.DeferredLinear`, so a trainer can batch their weight
-    gradients over a rollout, and layer 0's gradient for ``x`` (not recurrent) too.
-    """
-
-    def __init__(self, in_dim: int, hidden: int, layers: int):
-        super().__init__()
-        self.hidden, self.layers = hidden, layers
-        self.cells = nn.ModuleList(DeferredLinear((in_dim if i == 0 else hidden) + hidden, 4 * hidden, defer_input=i == 0) for i in range(layers))
-        k = 1.0 / math.sqrt(hidden)
-        for cell in self.cells:
-            cell.weight.data.uniform_(-k, k)
-            cell.bias.data.fill_(0)
-
-    def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Returns the top layer's output ``(B, H)`` and the next ``h, c (B, L, H)``."""
-        hs, cs = [], []
-        for i, cell in enumerate(self.cells):
-            gi, gf, gg, go = cell(x, h[:, i]).chunk(4, 1)
-            ci = torch.sigmoid(gf) * c[:, i] + torch.sigmoid(gi) * torch.tanh(gg)
-            x = torch.sigmoid(go) * torch.tanh(ci)
-            hs.append(x)
-            cs.append(ci)
-        return x, torch.stack(hs, 1), torch.stack(cs, 1)
+        return self.dropout(F.relu(self.conv(maps))).flatten(1)
 
 
 class LSTMActorCritic(nn.Module):
@@ -225,6 +261,12 @@ class LSTMActorCritic(nn.Module):
         y, h2, c2 = self.lstm(x, h, c)
         return self.actor(y), self.critic2(self.critic1(y)).squeeze(1), h2, c2
 
+    def sequence(self, x: Tensor, keep: Tensor) -> tuple[Tensor, Tensor]:
+        """The rollout being replayed (:meth:`LSTMStack.sequence`): ``x (T*B, I)``, ``keep (T, B)``
+        -> ``logits (T*B, 6)``, ``value (T*B,)``."""
+        y = self.lstm.sequence(x, keep)
+        return self.actor(y), self.critic2(self.critic1(y)).squeeze(1)
+
 
 def tde_scale(kappa: Tensor, tau: float) -> Tensor:
     """L-sTDE's scale ``s = clamp(kappa - tau, -0.001, 0.8)``, shape as ``kappa`` (B,)."""
@@ -247,13 +289,6 @@ def counterfactual(x: Tensor, mode: CounterfactualMode, generator: torch.Generat
     if mode == "random":
         return torch.rand(x.shape, generator=generator, dtype=x.dtype, device=x.device)
     raise ValueError(f"counterfactual mode must be zeros|ones|random, got {mode!r}")
-
-
-def random_keep(batch: int, p_zero: float, device: torch.device | None = None) -> Tensor:
-    """``(B, 1, 1, 1)`` float mask, 0 with probability ``p_zero`` per row (released training-time
-    ``rand_zero``, drawn every step; per row here because a batch holds several episodes)."""
-    keep = (torch.rand(batch, device=device) >= p_zero).float()
-    return keep.view(batch, 1, 1, 1)
 
 
 #: Released ``action_at_scale``: Done's logit is multiplied by 0.58 x the target's detection

@@ -255,13 +255,13 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     work leaves free, :func:`akgvp.rl.layout.eval_threads`). ``only``: just these indices of the
     list, each with its own noise, primary reading only (the metrics are then of those episodes
     alone; ``akgvp.viz``'s replays)."""
-    from .context import open_episodes, open_training
+    from .context import open_episodes, open_navigator
 
     ckpt = load_checkpoint(checkpoint)
     episodes, world, builder = open_episodes(cfg, cfg.eval.episodes)
     _check_indices(cfg, len(episodes), record, "--record")
     _check_indices(cfg, len(episodes), only, "episodes")
-    model = open_training(cfg).make_navigator()
+    model = open_navigator(cfg, builder.dims)
     load_model_state(model, ckpt, checkpoint, cfg.navigator.name)
     model.to(resolve_device(cfg.train.device))
     ids = None
