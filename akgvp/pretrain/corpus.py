@@ -18,7 +18,10 @@ Per frame (every state of every corpus scene, contract order) the world gives:
 
 Frames are stored at the encoder's input side (:data:`akgvp.encoders.base.INPUT_SIZE`), resized
 from the native render with the encoders' own preprocessing resize, so training sees what the
-encoders see. Written per scene (``scenes/<name>.npz``, atomic), so a killed build resumes.
+encoders see (``corpus/<size>px/``). The learned detector reads frames of its own side, rendered
+at that side (:func:`detector_frames`, as the detections of the navigation scenes are), with the
+same labels, in ``corpus/detector-<side>px/``. Written per scene (``scenes/<name>.npz``, atomic),
+so a killed build resumes.
 """
 
 from __future__ import annotations
@@ -34,6 +37,10 @@ from ..errors import InputError
 
 #: Corpus scenes per room type at each profile (navigation: 10 / 12 / 30 per type).
 SCENES_PER_TYPE = {"tiny": 2, "demo": 10, "paper-size": 30, "paper": 30}
+#: Scenes per room type of the detector's corpus: more than the encoders', because its rare
+#: categories are near in under 1 % of the frames (Plate, DeskLamp: a few dozen frames in 10
+#: scenes), and its frames cost one render at its side each.
+DETECTOR_SCENES_PER_TYPE = {"tiny": 2, "demo": 30, "paper-size": 60, "paper": 60}
 #: First corpus floor-plan number within a room type (navigation uses 1..30).
 FIRST_NUMBER = 31
 #: A category is "in view" when it covers at least this share of the frame (50 px at 224, 4 at 64).
@@ -62,21 +69,30 @@ def corpus_scene_names(profile: str, per_type: int | None = None) -> list[str]:
 
 
 def corpus_dir(base: Path, size: int) -> Path:
-    """``<data>/<world>/<profile>/corpus/<size>px``."""
+    """``<data>/<world>/<profile>/corpus/<size>px``: the encoders' frames."""
     return Path(base) / "corpus" / f"{int(size)}px"
 
 
+def detector_corpus_dir(base: Path, size: int) -> Path:
+    """``<data>/<world>/<profile>/corpus/detector-<size>px``: frames rendered at the detector's side."""
+    return Path(base) / "corpus" / f"detector-{int(size)}px"
+
+
 def frame_labels(ids: np.ndarray, categories: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-view category areas ``(V, 22)`` and boxes ``(V, 22, 4)`` from pixel object ids ``(V, S, S)``."""
+    """Per-view category areas ``(V, 22)`` and boxes ``(V, 22, 4)`` from pixel object ids ``(V, S, S)``
+    (pixel counts per view, and per view row / column, by one ``bincount`` each)."""
     v, s, _ = ids.shape
     c = len(CATEGORIES)
     cat_of = np.array([CATEGORY_INDEX[k] for k in categories] + [c], dtype=np.int64)
     cats = cat_of[np.where(ids < 0, len(categories), ids)]  # (V, S, S), c = no goal object
-    onehot = np.zeros((v, s, s, c + 1), bool)
-    np.put_along_axis(onehot, cats[..., None], True, axis=-1)
-    onehot = onehot[..., :c]
-    area = onehot.sum((1, 2)) / (s * s)
-    rows, cols = onehot.any(2), onehot.any(1)  # (V, S, 22): category present in that row / column
+    view, line = np.arange(v)[:, None, None], np.arange(s)
+
+    def counts(key: np.ndarray, n: int) -> np.ndarray:
+        return np.bincount((key * (c + 1) + cats).ravel(), minlength=n * (c + 1)).reshape(-1, c + 1)[:, :c]
+
+    area = counts(np.broadcast_to(view, cats.shape), v) / (s * s)
+    rows = counts(view * s + line[None, :, None], v * s).reshape(v, s, c) > 0  # category present in that row
+    cols = counts(view * s + line[None, None, :], v * s).reshape(v, s, c) > 0  # ... in that column
     first = lambda a: a.argmax(1)  # noqa: E731
     last = lambda a: s - a[:, ::-1].argmax(1)  # noqa: E731
     boxes = np.stack([first(cols), first(rows), last(cols), last(rows)], -1).astype(np.float32) / s
@@ -84,16 +100,30 @@ def frame_labels(ids: np.ndarray, categories: list[str]) -> tuple[np.ndarray, np
     return area, boxes
 
 
-def label_scene(name: str, profile, seed: int, size: int) -> dict[str, np.ndarray]:
-    """Frames and labels of one scene (any scene name: corpus or navigation)."""
+def detector_frames(geom, xz: np.ndarray, size: int) -> np.ndarray:
+    """The 16 views ``(16, size, size, 3)`` uint8 the learned detector reads at position ``xz``,
+    rendered at ``size``: its corpus (:func:`detector_scene`) and the navigation scenes'
+    detections (:func:`~.detector.scene_frames`) go through this one function."""
+    from ..scenes.synthetic.render import render_position
+
+    return render_position(geom, xz, size)
+
+
+def _label(name: str, profile, seed: int, render: int, size: int, stored_geometry: bool) -> dict[str, np.ndarray]:
+    """Frames (rendered at ``render``, resized to ``size``) and labels (from the same render's
+    object ids) of every state of ``name``; ``stored_geometry``: render the geometry as a scene
+    stores it (JSON, rounded), as the detections of a navigation scene do."""
     from ..constants import room_type_of
     from ..scenes.synthetic.build import layout
+    from ..scenes.synthetic.geometry import Geometry
     from ..scenes.synthetic.render import render_position, resize_frames
 
     geom, cats, positions, vis, _attempt, _shape = layout(name, profile, seed)
+    if stored_geometry:
+        geom = Geometry.from_json(geom.to_json())
     frames, areas, boxes = [], [], []
     for xz in positions:
-        rgb, ids, _depth = render_position(geom, xz, profile.image_size, with_ids=True)
+        rgb, ids, _depth = render_position(geom, xz, render, with_ids=True)
         a, b = frame_labels(ids, cats)
         frames.append(resize_frames(rgb, size))
         areas.append(a)
@@ -109,20 +139,45 @@ def label_scene(name: str, profile, seed: int, size: int) -> dict[str, np.ndarra
             "room": np.full(len(area), ROOM_TYPES.index(room_type_of(name)), np.int8)}
 
 
-def _scene_meta(name: str, profile: str, seed: int, size: int) -> dict:
+def label_scene(name: str, profile, seed: int, size: int) -> dict[str, np.ndarray]:
+    """Frames and labels of one scene (any scene name: corpus or navigation), rendered at the
+    profile's ``image_size`` and resized to ``size``, as the encoders' frames are."""
+    return _label(name, profile, seed, profile.image_size, size, stored_geometry=False)
+
+
+def detector_scene(name: str, profile, seed: int, size: int) -> dict[str, np.ndarray]:
+    """Frames rendered at ``size`` (:func:`detector_frames`) and their labels: what the detector
+    reads. At the profile's own ``image_size`` the scene's own render (what its scenes store)."""
+    return _label(name, profile, seed, size, size, stored_geometry=size != profile.image_size)
+
+
+def _scene_meta(name: str, profile: str, seed: int, size: int, frames: str = "resized") -> dict:
     from ..scenes.synthetic.build import GENERATOR, GENERATOR_VERSION
 
-    return {"scene": name, "profile": profile, "seed": seed, "size": size, "corpus_version": VERSION, "grid_size": CORPUS_GRID,
+    meta = {"scene": name, "profile": profile, "seed": seed, "size": size, "corpus_version": VERSION, "grid_size": CORPUS_GRID,
             "generator": GENERATOR, "generator_version": GENERATOR_VERSION, "min_area": MIN_AREA}
+    return meta if frames == "resized" else {**meta, "frames": frames}
 
 
-def _write_scene(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
+#: zlib level of the detector corpus's deflated scene files: level 1 shrinks the synthetic frames
+#: about 8x at a third of the default level's time (which shrinks them about 12x).
+DEFLATE_LEVEL = 1
+
+
+def _write_scene(path: Path, arrays: dict[str, np.ndarray], meta: dict, compress: bool = False) -> None:
+    """One scene's ``.npz`` (``compress``: deflated at :data:`DEFLATE_LEVEL`, as the detector's
+    larger frames are; ``np.load`` reads both)."""
     import io
+    import zipfile
 
     from ..io import atomic_write_bytes
 
     buf = io.BytesIO()
-    np.savez(buf, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+    method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(buf, "w", method, compresslevel=DEFLATE_LEVEL if compress else None) as zf:
+        for key, arr in {"meta": np.array(json.dumps(meta, sort_keys=True)), **arrays}.items():
+            with zf.open(f"{key}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arr), allow_pickle=False)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -137,39 +192,83 @@ def _read_scene(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     return meta, arrays
 
 
+def _is_current(path: Path, meta: dict) -> bool:
+    if not path.is_file():
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return json.loads(str(z["meta"])) == meta
+    except (OSError, ValueError, KeyError, json.JSONDecodeError):
+        return False
+
+
+#: ``frames`` of a detector corpus (manifest and scene files): rendered at its side, not resized.
+DETECTOR_FRAMES = "rendered at the detector's side"
+
+
+def _build_scene(base: str, profile_name: str, seed: int, size: int, detector: bool, name: str) -> tuple[str, str]:
+    """Label ``name`` into its folder unless it is current there (runs in a worker)."""
+    from ..profiles import get_profile
+
+    folder = detector_corpus_dir(Path(base), size) if detector else corpus_dir(Path(base), size)
+    file = folder / "scenes" / f"{name}.npz"
+    meta = _scene_meta(name, profile_name, seed, size, DETECTOR_FRAMES if detector else "resized")
+    if _is_current(file, meta):
+        return name, "up-to-date"
+    import torch
+
+    torch.set_num_threads(1)  # one scene per core: the resize of each scene is small
+    profile = corpus_profile(get_profile(profile_name))
+    _write_scene(file, (detector_scene if detector else label_scene)(name, profile, seed, size), meta, compress=detector)
+    return name, "built"
+
+
+def held_out_per_type(per_type: int) -> int:
+    """Scenes of each room type held out (thresholds, eval loss): a tenth, at least one."""
+    return max(1, per_type // 10) if per_type > 1 else 0
+
+
+def _manifest(profile, seed: int, size: int, names: list[str], nav: set[str], frames: str) -> dict:
+    return {"kind": "akgvp-pretraining-corpus", "version": VERSION, "profile": profile.name, "seed": seed,
+            "size": size, "frames": frames, "grid_size": CORPUS_GRID, "scenes": names,
+            "held_out_per_type": held_out_per_type(len(names) // len(ROOM_TYPES)),
+            "navigation_scenes_excluded": sorted(nav), "min_area": MIN_AREA,
+            "labels": {"area": "share of frame pixels per category (renderer ray hits, any distance)",
+                       "in_view": f"area >= {MIN_AREA}", "near": "contract visibility (1.5 m)",
+                       "boxes": "x0 y0 x1 y1 in [0, 1] of the category's pixels (NaN absent)", "room": list(ROOM_TYPES)}}
+
+
 def build_corpus(base: Path, profile_name: str, size: int, seed: int = 0, per_type: int | None = None,
-                 on_scene=None) -> dict:
-    """Write every corpus scene not yet current under :func:`corpus_dir`, then ``manifest.json``."""
+                 on_scene=None, workers: int = 1, detector: bool = False) -> dict:
+    """Write every corpus scene not yet current under :func:`corpus_dir` (``detector``: frames
+    rendered at ``size``, under :func:`detector_corpus_dir`), then ``manifest.json``; ``workers``
+    processes label scenes side by side. Returns ``name -> "built" | "up-to-date"``."""
     from ..io import atomic_write_json
     from ..profiles import get_profile
 
     profile = corpus_profile(get_profile(profile_name))
-    out = corpus_dir(base, size)
     names = corpus_scene_names(profile.name, per_type)
     nav = set(profile.all_scenes())
     assert not nav & set(names), "corpus scenes overlap the navigation splits"
+    args = (str(base), profile.name, seed, size, detector)
     status = {}
-    for name in names:
-        path = out / "scenes" / f"{name}.npz"
-        meta = _scene_meta(name, profile.name, seed, size)
-        current = False
-        if path.is_file():
-            try:
-                current = _read_scene(path)[0] == meta
-            except InputError:
-                current = False
-        if not current:
-            _write_scene(path, label_scene(name, profile, seed, size), meta)
-        status[name] = "up-to-date" if current else "built"
-        if on_scene:
-            on_scene(name)
-    manifest = {"kind": "akgvp-pretraining-corpus", "version": VERSION, "profile": profile.name, "seed": seed,
-                "size": size, "grid_size": CORPUS_GRID, "scenes": names, "navigation_scenes_excluded": sorted(nav), "min_area": MIN_AREA,
-                "labels": {"area": "share of frame pixels per category (renderer ray hits, any distance)",
-                           "in_view": f"area >= {MIN_AREA}", "near": "contract visibility (1.5 m)",
-                           "boxes": "x0 y0 x1 y1 in [0, 1] of the category's pixels (NaN absent)", "room": list(ROOM_TYPES)}}
-    atomic_write_json(out / "manifest.json", manifest)
-    return status
+    if workers <= 1:
+        for name in names:
+            status[name] = _build_scene(*args, name)[1]
+            if on_scene:
+                on_scene(name)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            for fut in as_completed([pool.submit(_build_scene, *args, n) for n in names]):
+                name, status[name] = fut.result()
+                if on_scene:
+                    on_scene(name)
+    out = detector_corpus_dir(base, size) if detector else corpus_dir(base, size)
+    atomic_write_json(out / "manifest.json", _manifest(profile, seed, size, names, nav, DETECTOR_FRAMES if detector else "resized"))
+    return {n: status[n] for n in names}
 
 
 @dataclass
@@ -192,14 +291,18 @@ class Corpus:
 
     @property
     def name(self) -> str:
-        """Short id used in stamps: ``demo-64px``."""
-        return f"{self.manifest['profile']}-{self.manifest['size']}px"
+        """Short id used in stamps: ``demo-64px`` (encoders), ``demo-det128px`` (frames rendered at the detector's side)."""
+        prefix = "det" if self.manifest.get("frames") == DETECTOR_FRAMES else ""
+        return f"{self.manifest['profile']}-{prefix}{self.manifest['size']}px"
 
-    def split(self, held_out_per_type: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def split(self, held_out_per_type: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Frame indices ``(train, val)``: the last ``held_out_per_type`` scenes of each room type
-        are the validation scenes (thresholds, early checks), never trained on."""
+        (default: the manifest's, else 1) are the validation scenes (thresholds, early checks),
+        never trained on."""
         names = self.manifest["scenes"]
         per_type = len(names) // len(ROOM_TYPES)
+        if held_out_per_type is None:
+            held_out_per_type = int(self.manifest.get("held_out_per_type", 1))
         val_scenes = [i for i in range(len(names)) if i % per_type >= per_type - held_out_per_type] if per_type > 1 else []
         is_val = np.isin(self.scene, val_scenes)
         return np.flatnonzero(~is_val), np.flatnonzero(is_val)
