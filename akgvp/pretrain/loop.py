@@ -53,10 +53,12 @@ def held_out_loss(batch_loss: Callable, model: nn.Module, train_idx: np.ndarray,
         return float(batch_loss(batch_indices(pool, cfg, EVAL_STEP), None))
 
 
-def flipped_batch_loss(batch_loss: Callable, pool: np.ndarray, cfg: LoopConfig, stream: int) -> Callable[[int], Tensor]:
-    """The training loss of ``step``: its batch from ``pool``, half the frames flipped left-right."""
+def flipped_batch_loss(batch_loss: Callable, pool: np.ndarray, cfg: LoopConfig, stream: int,
+                       weights: np.ndarray | None = None) -> Callable[[int], Tensor]:
+    """The training loss of ``step``: its batch from ``pool`` (drawn in proportion to ``weights``
+    ``(len(pool),)`` when given), half the frames flipped left-right."""
     def step_loss(step: int) -> Tensor:
-        idx = batch_indices(pool, cfg, step)
+        idx = batch_indices(pool, cfg, step, weights)
         return batch_loss(idx, np.random.default_rng([cfg.seed, step, stream]).random(len(idx)) < 0.5)
 
     return step_loss
@@ -70,10 +72,12 @@ def lr_at(step: int, cfg: LoopConfig) -> float:
     return cfg.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * t)))
 
 
-def batch_indices(pool: np.ndarray, cfg: LoopConfig, step: int) -> np.ndarray:
-    """The ``batch`` corpus frame indices of ``step`` (deterministic from seed and step)."""
+def batch_indices(pool: np.ndarray, cfg: LoopConfig, step: int, weights: np.ndarray | None = None) -> np.ndarray:
+    """The ``batch`` corpus frame indices of ``step`` (deterministic from seed and step), distinct,
+    drawn uniformly or in proportion to ``weights`` ``(len(pool),)``."""
     rng = np.random.default_rng([cfg.seed, step])
-    return pool[rng.choice(len(pool), size=min(cfg.batch, len(pool)), replace=False)]
+    p = None if weights is None else weights / weights.sum()
+    return pool[rng.choice(len(pool), size=min(cfg.batch, len(pool)), replace=False, p=p)]
 
 
 def choose_threads(model: nn.Module, loss_fn: Callable[[int], Tensor], cfg: LoopConfig) -> tuple[int, dict]:
