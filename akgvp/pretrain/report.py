@@ -164,12 +164,66 @@ def operating_point(conf: np.ndarray, y: np.ndarray, thresholds: np.ndarray) -> 
     return {"per_category": per, **{f"{k}_mean": v for k, v in mean.items()}}
 
 
-def detector_metrics(det, test_world) -> dict:
-    """AP, precision and recall at the operating thresholds, per category and their means."""
-    conf = np.concatenate([det.confidences(s) for s in test_world.scenes])
+def first_success_state(scene, start: int, category: int) -> int:
+    """The first state where ``category`` is visible on the shortest path from ``start``: each step
+    takes the first moving action (in action order) that lowers the scene's distance by one."""
+    d = np.asarray(scene.distances[:, category])
+    if d[start] < 0:
+        raise ValueError(f"{scene.name}: category {CATEGORIES[category]} unreachable from state {start}")
+    s = int(start)
+    while d[s] > 0:
+        s = next(int(t) for t in scene.transitions[s] if d[t] == d[s] - 1)
+    return s
+
+
+def goal_detection(hits: dict[str, np.ndarray], scenes: dict, episodes, recall: dict[str, float]) -> dict:
+    """Per goal category of ``episodes`` (name -> dict): its episodes, the detector's recall at
+    its operating point (``recall``, over the test states), and the share of its episodes whose
+    goal the detector reports (``hits[scene] (N, 22)`` bool) at :func:`first_success_state`; the
+    same share over all episodes."""
+    from ..constants import CATEGORY_INDEX
+
+    seen: dict[str, list[bool]] = {}
+    for ep in episodes:
+        c = CATEGORY_INDEX[ep.target]
+        s = first_success_state(scenes[ep.scene], ep.start, c)
+        seen.setdefault(ep.target, []).append(bool(hits[ep.scene][s, c]))
+    per = {k: {"episodes": len(v), "recall": recall.get(k), "reported_at_first_success": float(np.mean(v))}
+           for k, v in sorted(seen.items())}
+    every = [x for v in seen.values() for x in v]
+    return {"episodes": len(every), "reported_at_first_success": float(np.mean(every)) if every else None, "per_category": per}
+
+
+def detector_metrics(det, test_world, episodes=None) -> dict:
+    """AP, precision and recall at the operating thresholds, per category and their means; with
+    the test ``episodes``, their goals' recall and :func:`goal_detection`."""
+    conf = {s.name: det.confidences(s) for s in test_world.scenes}
     y = np.asarray(test_world.category_visible, bool)
-    return {"stamp": det.stamp, "file": str(det.path), "input_size": int(det.net.input_size),
-            **operating_point(conf, y, det.thresholds)}
+    out = {"stamp": det.stamp, "file": str(det.path), "input_size": int(det.input_size),
+           **operating_point(np.concatenate(list(conf.values())), y, det.thresholds)}
+    if episodes:
+        hits = {k: v >= det.thresholds[None] for k, v in conf.items()}
+        recall = {k: v["recall"] for k, v in out["per_category"].items()}
+        out["goals"] = goal_detection(hits, {s.name: s for s in test_world.scenes}, episodes, recall)
+    return out
+
+
+def test_episodes(paths, test_world) -> list:
+    """The world's test episode list, checked against its scenes (empty when none was built)."""
+    from ..envs.episodes import SPLIT_FILES, load_episodes
+
+    file = Path(paths.episodes) / SPLIT_FILES["test"]
+    return load_episodes(file, {s.name: s for s in test_world.scenes}) if file.is_file() else []
+
+
+#: "Small": the category's median share of the frame where visible (1.5 m) is under this.
+SMALL_SHARE = 0.01
+
+
+def small_categories_ap(per_category: dict[str, dict], sizes: dict[str, float]) -> dict:
+    """``small_categories`` (median size under :data:`SMALL_SHARE`) and their mean AP ``ap_small_mean``."""
+    small = [c for c in per_category if sizes.get(c, 1.0) < SMALL_SHARE]
+    return {"small_categories": small, "ap_small_mean": float(np.mean([per_category[c]["ap"] for c in small])) if small else None}
 
 
 def _summary(values: dict[str, float]) -> dict:
@@ -213,7 +267,7 @@ def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=
     out["object_size"] = {"rule": "median share of the frame covered by the category in the test frames where it is visible (1.5 m)",
                           "per_category": sizes, "pixels_at_input": {
                               str(px): {k: v * px**2 for k, v in sizes.items()}
-                              for px in sorted({INPUT_SIZE[e[2]] for e in encoders} | ({detector.net.input_size} if detector else set()))}}
+                              for px in sorted({INPUT_SIZE[e[2]] for e in encoders} | ({detector.input_size} if detector else set()))}}
     for name, weights, scale in encoders:
         tag = encoder_tag(name, weights, scale)
         store_dir = paths.features(tag)
@@ -227,8 +281,9 @@ def build_report(paths, profile, encoders: list[tuple[str, str, str]], detector=
             entry["retrieval_ap"] = _summary(clip_retrieval(weights, scale, test, areas >= MIN_AREA, paths.pretrained))
         out["encoders"][tag] = entry
     if detector is not None:
-        out["detector"] = detector_metrics(detector, test)
+        out["detector"] = detector_metrics(detector, test, test_episodes(paths, test))
         out["detector"]["ap_vs_size"] = size_correlation({k: v["ap"] for k, v in out["detector"]["per_category"].items()}, sizes)
+        out["detector"].update(small_categories_ap(out["detector"]["per_category"], sizes))
     return out
 
 
@@ -253,8 +308,10 @@ def render_markdown(rep: dict) -> str:
     sizes = rep.get("object_size", {}).get("per_category", {})
     if d:
         px = d["input_size"]
-        lines += ["", f"Detector: {d['stamp']} — mean AP {_f(d.get('ap_mean'))}, precision {_f(d.get('precision_mean'))}, "
-                  f"recall {_f(d.get('recall_mean'))} at its thresholds; Spearman correlation of per-category AP with the "
+        small = d.get("small_categories")
+        lines += ["", f"Detector: {d['stamp']}, reading {px}-px frames — mean AP {_f(d.get('ap_mean'))}, precision {_f(d.get('precision_mean'))}, "
+                  f"recall {_f(d.get('recall_mean'))} at its thresholds; mean AP of the {len(small or [])} categories under "
+                  f"{SMALL_SHARE:.0%} of the frame {_f(d.get('ap_small_mean'))}; Spearman correlation of per-category AP with the "
                   f"object's size: {_f(d.get('ap_vs_size'))}.", "",
                   f"| category | positives | median size (% of frame; px at {px} px) | AP | precision | recall | threshold |",
                   "|---|---|---|---|---|---|---|"]
@@ -262,4 +319,22 @@ def render_markdown(rep: dict) -> str:
             share = sizes.get(c)
             size = "–" if share is None else f"{100 * share:.2f} % ({share * px**2:.0f} px)"
             lines.append(f"| {c} | {v['positives']} | {size} | {v['ap']:.3f} | {v['precision']:.3f} | {v['recall']:.3f} | {v['threshold']:.2f} |")
+        lines += _goal_lines(d.get("goals"), sizes)
     return "\n".join(lines) + "\n"
+
+
+def _goal_lines(goals: dict | None, sizes: dict[str, float]) -> list[str]:
+    """The goal categories of the test episodes: recall at the operating point, and whether the
+    detector reports the goal where the shortest path first reaches it."""
+    if not goals or not goals["episodes"]:
+        return []
+    lines = ["", f"Goals of the {goals['episodes']} test episodes: the detector reports the goal at the first success state "
+             f"of the shortest path (the first state from which it is visible within 1.5 m, following the scene's "
+             f"distances from the start) in **{100 * goals['reported_at_first_success']:.1f} %** of them.", "",
+             "| goal category | test episodes | median size (% of frame) | recall at its threshold (test states) | reported at the first success state |",
+             "|---|---|---|---|---|"]
+    for c, v in goals["per_category"].items():
+        share = sizes.get(c)
+        lines.append(f"| {c} | {v['episodes']} | {'–' if share is None else f'{100 * share:.2f} %'} | {_f(v['recall'])} | "
+                     f"{100 * v['reported_at_first_success']:.1f} % |")
+    return lines
