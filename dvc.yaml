@@ -24,27 +24,40 @@ stages:
     outs:
       - data/${world}/${profile}/episodes
   # In-world perception (akgvp/pretrain, docs/encoders.md): the corpus of scenes no navigation
-  # split uses, and the three pre-trainings on it (resumable: a killed stage continues from its
-  # <file>.resume). Their files are what `weights: inworld`, `imagenet_weights: inworld` and
-  # `detector: learned` read; the stages run whatever those params say (DVC has no optional deps).
+  # split uses (the encoders' frames, and the detector's rendered at its own side), the three
+  # pre-trainings on it (resumable: a killed stage continues from its <file>.resume), and the
+  # detector's confidences of every navigation state, rendered at its side and cached once.
+  # Their files are what `weights: inworld`, `imagenet_weights: inworld` and `detector: learned`
+  # read; the stages run whatever those params say (DVC has no optional deps).
   corpus:
-    cmd: akgvp corpus build --profile ${profile} --world ${world} --scale ${encoder_scale}
-    params: [profile, encoder_scale]
+    cmd: akgvp corpus build --profile ${profile} --world ${world} --scale ${encoder_scale} --detector-size ${detector_size}
+    params: [profile, encoder_scale, detector_size]
+    deps:
+      - akgvp/pretrain/corpus.py     # what a corpus scene holds
     outs:
       - data/${world}/${profile}/corpus
   pretrain:
     foreach:
-      clip: {file: "clip-rn50${tag_suffix}.pt"}
-      imagenet: {file: "imagenet-rn50${tag_suffix}.pt"}
-      detector: {file: detector.pt}
+      clip: {file: "clip-rn50${tag_suffix}.pt", code: akgvp/pretrain/clip.py, opts: ""}
+      imagenet: {file: "imagenet-rn50${tag_suffix}.pt", code: akgvp/pretrain/imagenet.py, opts: ""}
+      detector: {file: detector.pt, code: akgvp/pretrain/detector.py, opts: "--size ${detector_size}"}
     do:
-      cmd: akgvp pretrain ${key} --profile ${profile} --world ${world} --scale ${encoder_scale} --out data/${world}/${profile}/pretrained/${item.file}
+      cmd: akgvp pretrain ${key} --profile ${profile} --world ${world} --scale ${encoder_scale} ${item.opts} --out data/${world}/${profile}/pretrained/${item.file}
       params: [encoder_scale]
       deps:
         - data/${world}/${profile}/corpus
+        - ${item.code}
       outs:
         - data/${world}/${profile}/pretrained/${item.file}
         - data/${world}/${profile}/pretrained/${item.file}.stamp.json
+  detections:
+    cmd: akgvp detections build --profile ${profile} --world ${world}
+    deps:
+      - data/${world}/${profile}/scenes
+      - data/${world}/${profile}/pretrained/detector.pt
+      - akgvp/pretrain/detections.py
+    outs:
+      - data/${world}/${profile}/detections
   features-clip:
     cmd: akgvp features build --profile ${profile} --world ${world} --encoder clip-rn50 --weights ${weights} --scale ${encoder_scale}
     params: [weights, encoder_scale]
@@ -76,6 +89,7 @@ stages:
     deps:
       - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
       - data/${world}/${profile}/pretrained/detector.pt
+      - data/${world}/${profile}/detections
     outs:
       - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}+det-learned
   graph-imagenet:
@@ -91,6 +105,7 @@ stages:
     deps:
       - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
       - data/${world}/${profile}/pretrained/detector.pt
+      - data/${world}/${profile}/detections
     outs:
       - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}+det-learned
   # What the encoders and the detector know about the test scenes, random-init against the
@@ -109,6 +124,8 @@ stages:
       - data/${world}/${profile}/features/clip-rn50${tag_suffix}@${weights}
       - data/${world}/${profile}/features/imagenet-rn50${tag_suffix}@${imagenet_weights}
       - data/${world}/${profile}/pretrained/detector.pt
+      - data/${world}/${profile}/detections
+      - data/${world}/${profile}/episodes
       - akgvp/pretrain/report.py
     outs:
       - reports/${profile}/perception.md:
@@ -141,6 +158,7 @@ stages:
         - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}
         - data/${world}/${profile}/graphs/clip-rn50${tag_suffix}@${weights}+det-learned
         - data/${world}/${profile}/graphs/imagenet-rn50${tag_suffix}@${imagenet_weights}+det-learned
+        - data/${world}/${profile}/detections
         - akgvp/harness/tables.py
         - akgvp/harness/behaviour.py
         - akgvp/harness/budget.py

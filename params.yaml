@@ -16,5 +16,9 @@ imagenet_weights: inworld           # ImageNet RN50: inworld (stage pretrain@ima
 encoder_scale: tiny                 # tiny | full | auto (the profile's)
 tag_suffix: -tiny                   # encoder-tag suffix matching encoder_scale: "-tiny" (tiny) | "" (full)
 detector: learned                   # what reports goal objects to every Done gate and detection row: learned (stage pretrain@detector) | oracle (ground truth) | none
+# Side in px of the frames the learned detector reads, rendered at it (stages corpus, pretrain@detector,
+# detections), independent of the encoders' 64 px; chosen on the corpus's held-out scenes
+# (benchmarks/detector_variants.py, docs/encoders.md). The tiny profile's scenes are 64 px: -S detector_size=64.
+detector_size: 128
 zones: auto                         # M of the knowledge graphs; auto = the profile's (8; tiny: 4, its rooms are small)
 jobs: 2                             # runs in parallel (process pool)

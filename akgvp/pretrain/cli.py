@@ -1,4 +1,5 @@
-"""``akgvp corpus build`` and ``akgvp pretrain clip|imagenet|detector`` (resumable)."""
+"""``akgvp corpus build``, ``akgvp pretrain clip|imagenet|detector`` (resumable) and ``akgvp
+detections build`` (the learned detector's confidences for every state of the world)."""
 
 from __future__ import annotations
 
@@ -9,13 +10,24 @@ from pathlib import Path
 #: Steps and batch of each pre-training per profile (tiny: the tests, seconds).
 STEPS = {"tiny": {"clip": 12, "imagenet": 12, "detector": 12},
          "demo": {"clip": 300, "imagenet": 150, "detector": 800}}
-#: AdamW learning rate of each pre-training. The detector's 2e-3 and 800 demo steps were chosen on
-#: its held-out corpus scenes' mean AP (it underfits at 300 steps and 1e-3): docs/encoders.md,
-#: benchmarks/detector_variants.py.
+#: AdamW learning rate of each pre-training. The detector's lr, steps and network (:data:`DETECTOR`)
+#: were chosen on its held-out corpus scenes' mean AP: docs/encoders.md, benchmarks/detector_variants.py.
 LR = {"clip": 1e-3, "imagenet": 1e-3, "detector": 2e-3}
 BATCH = {"tiny": 64, "demo": 128}
 FULL_STEPS, FULL_BATCH = {"clip": 5000, "imagenet": 5000, "detector": 5000}, 256
 WEIGHT_NAMES = {"clip": "clip-rn50", "imagenet": "imagenet-rn50", "detector": "detector"}
+
+
+def detector_spec(profile: str, size: int | None = None):
+    """The learned detector of ``profile`` (:class:`~.detector.DetectorSpec`), reading frames of
+    side ``size`` (default: the profile's): the demo's network and side chosen on the corpus's
+    held-out scenes; tiny: the same network at the tiny world's 64 px; paper-size: at its 224 px."""
+    from .detector import DetectorSpec
+
+    demo = DetectorSpec(input_size=128, stem="patch", head="fpn")
+    spec = {"tiny": demo.model_copy(update={"input_size": 64}), "demo": demo}.get(
+        profile, demo.model_copy(update={"input_size": 224}))
+    return spec if size is None else DetectorSpec.model_validate({**spec.model_dump(), "input_size": size})
 
 
 def register(sub) -> None:
@@ -25,6 +37,11 @@ def register(sub) -> None:
     _world_args(b)
     b.add_argument("--per-type", type=int, default=None, help="corpus scenes per room type (default: the profile's)")
     b.add_argument("--seed", type=int, default=0, help="world seed (the navigation world's)")
+    b.add_argument("--detector-size", type=int, default=None,
+                   help="side of the detector's frames, rendered at it (default: the profile's detector's; 0: none)")
+    b.add_argument("--detector-per-type", type=int, default=None,
+                   help="detector corpus scenes per room type (default: the profile's, more than the encoders')")
+    b.add_argument("--workers", type=int, default=None, help="processes (default 2 for demo/paper-size, 1 for tiny)")
     b.set_defaults(func=cmd_corpus)
 
     p = sub.add_parser("pretrain", help="pre-train an encoder or the detector on the corpus (in-world weights)")
@@ -41,6 +58,9 @@ def register(sub) -> None:
         q.add_argument("--out", default=None, help=f"weights file (default <data>/<world>/<profile>/pretrained/{WEIGHT_NAMES[kind]}[-tiny].pt)")
         q.add_argument("--threads", type=int, default=None, help="torch threads (default: a start-up probe of 1 vs all cores)")
         q.add_argument("--device", default="auto", help="auto (cuda if present, else cpu) | cpu | cuda[:N]")
+        if kind == "detector":
+            q.add_argument("--size", type=int, default=None,
+                           help="side of its frames (a corpus/detector-<size>px must exist; default: the profile's detector's)")
         q.set_defaults(func=cmd_pretrain, kind=kind)
     r = psub.add_parser("report", help="reports/<profile>/perception.md|json: probes, CLIP retrieval and the detector on the test scenes")
     _world_args(r)
@@ -49,6 +69,14 @@ def register(sub) -> None:
     r.add_argument("--detector-weights", default=None, help="learned detector file (default: <data>/<world>/<profile>/pretrained/detector.pt)")
     r.add_argument("--out", default=None, help="folder of perception.md and perception.json (default reports/<profile>)")
     r.set_defaults(func=cmd_report)
+
+    d = sub.add_parser("detections", help="the learned detector's confidences of every state of the world (cached)")
+    dsub = d.add_subparsers(dest="detections_command", metavar="DETECTIONS_COMMAND", required=True)
+    db = dsub.add_parser("build", help="render every state at the detector's side, run it once, cache the confidences")
+    _world_args(db)
+    db.add_argument("--detector-weights", default=None, help="detector file (default: <data>/<world>/<profile>/pretrained/detector.pt)")
+    db.add_argument("--workers", type=int, default=None, help="processes (default 2 for demo/paper-size, 1 for tiny)")
+    db.set_defaults(func=cmd_detections)
 
 
 def _world_args(p: argparse.ArgumentParser) -> None:
@@ -79,19 +107,70 @@ def default_weights(base: Path, kind: str, scale: str) -> Path:
     return pretrained_file(Path(base) / "pretrained", WEIGHT_NAMES[kind], scale)
 
 
+def _workers(given: int | None, profile) -> int:
+    import os
+
+    return given or (1 if profile.name == "tiny" else min(2, os.cpu_count() or 1))
+
+
 def cmd_corpus(args) -> int:
+    import time
+
     from ..progress import step_bar
-    from .corpus import build_corpus, corpus_dir, corpus_scene_names
+    from .corpus import (
+        DETECTOR_SCENES_PER_TYPE,
+        build_corpus,
+        corpus_dir,
+        corpus_scene_names,
+        detector_corpus_dir,
+    )
 
     profile, _scale, base, size = _resolve(args)
-    names = corpus_scene_names(profile.name, args.per_type)
-    bar = step_bar(len(names), 0, f"corpus ({profile.name}, {size}px)", unit="scene")
+    det = detector_spec(profile.name).input_size if args.detector_size is None else args.detector_size
+    det_per_type = args.detector_per_type or DETECTOR_SCENES_PER_TYPE.get(profile.name, 2)
+    workers = _workers(args.workers, profile)
+    parts = [(size, args.per_type, False, corpus_dir(base, size))]
+    if det:
+        parts.append((det, det_per_type, True, detector_corpus_dir(base, det)))
+    t0 = time.perf_counter()
+    for side, per_type, detector, folder in parts:
+        names = corpus_scene_names(profile.name, per_type)
+        bar = step_bar(len(names), 0, f"corpus ({profile.name}, {folder.name})", unit="scene")
+        t = time.perf_counter()
+        try:
+            status = build_corpus(base, profile.name, side, args.seed, per_type, on_scene=lambda _n, b=bar: b.update(),
+                                  workers=workers, detector=detector)
+        finally:
+            bar.close()
+        counts = {k: sum(v == k for v in status.values()) for k in ("built", "up-to-date")}
+        print(f"corpus: {len(names)} scenes {counts} -> {folder} in {time.perf_counter() - t:.1f} s", file=sys.stderr)
+    print(f"corpus: done in {time.perf_counter() - t0:.1f} s ({workers} workers)", file=sys.stderr)
+    return 0
+
+
+def cmd_detections(args) -> int:
+    from ..errors import InputError
+    from ..paths import world_paths
+    from ..progress import step_bar
+    from .detections import build_detections
+    from .detector import LearnedDetector, default_detector_weights
+
+    profile, _scale, base, _size = _resolve(args)
+    paths = world_paths(args.world, profile.name, args.data_root)
+    weights = Path(args.detector_weights) if args.detector_weights else default_detector_weights(base)
+    det = LearnedDetector(weights, base / "detections")  # a missing / foreign file: InputError before any work
+    if det.cache_root is None:
+        raise InputError(weights, "detections", "a cache folder", None)
+    names = profile.all_scenes()
+    workers = _workers(args.workers, profile)
+    bar = step_bar(len(names), 0, f"detections ({profile.name}, {det.input_size}px)", unit="scene")
     try:
-        status = build_corpus(base, profile.name, size, args.seed, args.per_type, on_scene=lambda _n: bar.update())
+        r = build_detections(weights, base / "detections", paths.scenes, names, workers, on_scene=lambda _n: bar.update())
     finally:
         bar.close()
-    counts = {k: sum(v == k for v in status.values()) for k in ("built", "up-to-date")}
-    print(f"corpus: {len(names)} scenes {counts} -> {corpus_dir(base, size)}", file=sys.stderr)
+    print(f"detections: {r['scenes']} scenes ({r['computed']} computed), {r['states']} states at {det.input_size} px -> "
+          f"{det.cache_root} in {r['wall_s']:.1f} s ({workers} workers; summed over them: render {r['render_s']:.1f} s, "
+          f"network {r['network_s']:.1f} s)", file=sys.stderr)
     return 0
 
 
@@ -99,7 +178,7 @@ def cmd_pretrain(args) -> int:
     import torch
 
     from ..errors import InputError
-    from .corpus import corpus_dir, load_corpus
+    from .corpus import corpus_dir, detector_corpus_dir, load_corpus
     from .loop import LoopConfig
 
     profile, scale, base, size = _resolve(args)
@@ -111,10 +190,11 @@ def cmd_pretrain(args) -> int:
     device = ("cuda" if torch.cuda.is_available() else "cpu") if args.device == "auto" else args.device
     if device != "cpu":
         print(f"pretrain: note: {device} requested; this trainer runs on the CPU", file=sys.stderr)
-    corpus = load_corpus(corpus_dir(base, size))
+    spec = detector_spec(profile.name, args.size) if args.kind == "detector" else None
+    corpus = load_corpus(detector_corpus_dir(base, spec.input_size) if spec else corpus_dir(base, size))
     out = Path(args.out) if args.out else default_weights(base, args.kind, scale)
     cfg = LoopConfig(steps=steps, batch=batch, lr=args.lr, seed=args.seed, threads=args.threads)
-    meta = _trainer(args.kind)(corpus, out, scale, cfg)
+    meta = _trainer(args.kind)(corpus, out, scale, cfg, spec) if spec else _trainer(args.kind)(corpus, out, scale, cfg)
     print(f"pretrain {args.kind}: {out} stamp {meta['stamp']}; eval loss {meta['eval_loss_before']:.4f} -> "
           f"{meta['eval_loss_after']:.4f}; {_rate(steps, meta.get('resumed_at') or 0, batch, meta['seconds'])}", file=sys.stderr)
     return 0
