@@ -1,17 +1,19 @@
-"""Detector variants on the demo corpus: what more steps, a higher learning rate or 128-px frames buy.
+"""Detector variants side by side on the corpus's held-out scenes: what a network, a frame side,
+a loss, a sampling or a budget buys, in one run and one table.
 
-    .venv/bin/python benchmarks/detector_variants.py --arch resnet --size 64 --steps 600 [--lr 1e-3]
-    .venv/bin/python benchmarks/detector_variants.py --arch patch --size 128 --steps 600 --lr 2e-3
+    .venv/bin/python benchmarks/detector_variants.py --data-root DATA --variants today fpn-128 fpn-128-focal
+    .venv/bin/python benchmarks/detector_variants.py --list
+    .venv/bin/python benchmarks/detector_variants.py --print results.jsonl   # the table again, no training
 
-Trains one variant with the pre-trainings' own loop (:mod:`akgvp.pretrain.loop`: AdamW, warm-up +
-cosine, the detector's BCE on near + in_view, flipped batches) on the corpus's training scenes and
-prints, as one JSON line, the mean per-category AP on the corpus's held-out scenes (``val_ap``,
-what the demo's steps and lr were chosen on) and on the navigation test scenes (``test_ap``, as
-the perception report scores it), precision / recall at F1 thresholds, images/s, the CPU and the
-load. ``--arch resnet`` is the shipped :class:`~akgvp.pretrain.detector.DetectorNet`; ``patch``
-swaps its stem for an 8x8 stride-4 conv so 128-px frames cost what 64-px ones do. ``--size 128``
-builds the 128-px corpus first if missing (``build_corpus``, ~8 min). Needs the demo world and
-its 64-px corpus (``dvc repro`` up to the corpus stage). Nothing is written but the corpus.
+Each variant (:data:`VARIANTS`: a :class:`~akgvp.pretrain.detector.DetectorSpec` and a budget) is
+trained by the pre-training's own code (:func:`akgvp.pretrain.detector.fit_detector`: the loop,
+its AdamW schedule, flipped batches) on the training scenes of the demo corpus whose frames have
+the variant's side (``corpus/detector-<side>px``, built first when missing: ``build_corpus``), and
+scored on the corpus's held-out scenes, never on a navigation scene: mean per-category AP of the
+near label (categories with >= 5 positives), the mean over the categories whose median size where
+near is under 1 % of the frame, the worst categories, the training seconds and images/s, the CPU
+and the load. Every result is a JSON line (``--out`` appends them), and the table is printed from
+those lines. ``--steps`` / ``--batch`` scale every budget down for a quick look.
 """
 
 from __future__ import annotations
@@ -19,71 +21,139 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import torch
-from torch import nn
 
-from akgvp.paths import world_paths
-from akgvp.pretrain import loop
-from akgvp.pretrain.corpus import build_corpus, corpus_dir, load_corpus
-from akgvp.pretrain.detector import DetectorNet, f1_thresholds
-from akgvp.pretrain.report import operating_point, per_category_ap
-from akgvp.profiles import get_profile
-from akgvp.provenance import cpu_model
-from akgvp.scenes.world import World
+from akgvp.constants import CATEGORIES, ROOM_TYPES
+from akgvp.pretrain.detector import DetectorSpec
+
+#: Named variants: spec fields and budget (steps, batch, lr), and ``train_scenes``: the first k
+#: training scenes of each room type only (default: all of the corpus's). ``today`` is the
+#: detector before this comparison (global pool, 64 px, the encoders' corpus's 9 training scenes
+#: a type), on frames rendered at 64 px.
+FPN = {"stem": "patch", "head": "fpn"}
+VARIANTS: dict[str, dict] = {
+    "today": {"spec": {"input_size": 64}, "train_scenes": 9},
+    "fpn-64-9scenes": {"spec": {"input_size": 64, "head": "fpn"}, "train_scenes": 9},
+    "fpn-64": {"spec": {"input_size": 64, "head": "fpn"}},
+    "fpn-64-rfs": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor"}},
+    "fpn-64-focal": {"spec": {"input_size": 64, "head": "fpn", "loss": "focal"}},
+    "fpn-64-lr4e-3": {"spec": {"input_size": 64, "head": "fpn"}, "lr": 4e-3},
+    "fpn-patch-96": {"spec": {"input_size": 96, **FPN}},
+    "fpn-patch-128": {"spec": {"input_size": 128, **FPN}},
+    "fpn1-patch-128": {"spec": {"input_size": 128, **FPN, "levels": [1, 2, 3, 4]}},
+    "pool-patch-128": {"spec": {"input_size": 128, "stem": "patch"}},
+    "fpn-patch-128-rfs": {"spec": {"input_size": 128, **FPN, "sampling": "repeat-factor"}},
+    "fpn-patch-128-focal": {"spec": {"input_size": 128, **FPN, "loss": "focal"}},
+    "fpn-patch-128-lr4e-3": {"spec": {"input_size": 128, **FPN}, "lr": 4e-3},
+}
+BUDGET = {"steps": 800, "batch": 128, "lr": 2e-3}
+#: A category is "small" when its median share of the frame, where near, is under this.
+SMALL = 0.01
 
 
-def make_net(arch: str, size: int) -> DetectorNet:
-    net = DetectorNet(size)
-    if arch == "patch":
-        net.net.conv1 = nn.Conv2d(3, 64, kernel_size=8, stride=4, padding=2, bias=False).to(memory_format=torch.channels_last)
-    return net
+def held_out_scores(conf: np.ndarray, near: np.ndarray, area: np.ndarray) -> dict:
+    """Mean AP, small-category mean AP and per-category AP of ``conf (N, 22)`` against ``near``."""
+    from akgvp.pretrain.report import object_sizes, per_category_ap
+
+    ap = per_category_ap(conf, near)
+    sizes = object_sizes(area.astype(np.float32), near)
+    small = [c for c in ap if sizes.get(c, 1.0) < SMALL]
+    return {"ap": float(np.mean(list(ap.values()))), "small_ap": float(np.mean([ap[c] for c in small])) if small else None,
+            "small": small, "per_category": ap}
+
+
+def run_variant(name: str, data_root: str | None, steps_scale: float, batch: int | None, threads: int) -> dict:
+    from akgvp.paths import world_paths
+    from akgvp.pretrain.corpus import (
+        DETECTOR_SCENES_PER_TYPE,
+        build_corpus,
+        detector_corpus_dir,
+        load_corpus,
+    )
+    from akgvp.pretrain.detector import fit_detector
+    from akgvp.pretrain.loop import LoopConfig
+    from akgvp.provenance import cpu_model
+
+    v = {**BUDGET, **VARIANTS[name]}
+    spec = DetectorSpec.model_validate(v["spec"])
+    base = world_paths("synthetic", "demo", data_root).base
+    folder = detector_corpus_dir(base, spec.input_size)
+    if not (folder / "manifest.json").is_file():
+        build_corpus(base, "demo", spec.input_size, per_type=DETECTOR_SCENES_PER_TYPE["demo"], detector=True)
+    corpus = load_corpus(folder)
+    tr, va = corpus.split()
+    if v.get("train_scenes"):
+        per_type = len(corpus.manifest["scenes"]) // len(ROOM_TYPES)
+        tr = tr[corpus.scene[tr] % per_type < v["train_scenes"]]
+    cfg = LoopConfig(steps=max(20, round(v["steps"] * steps_scale)), batch=batch or v["batch"], lr=v["lr"], threads=threads)
+    load0 = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        model, info = fit_detector(corpus, spec, cfg, Path(tmp) / "variant.pt", desc=name, progress=False, train_idx=tr)
+        secs = info["result"].seconds
+        total = time.perf_counter() - t0
+    scores = held_out_scores(model.confidences(corpus.frames[va]), corpus.near[va], corpus.area[va])
+    return {"variant": name, "spec": spec.model_dump(mode="json"), "steps": cfg.steps, "batch": cfg.batch, "lr": cfg.lr,
+            "corpus": corpus.name, "train_frames": int(len(tr)), "held_out_frames": int(len(va)), "held_out_ap": round(scores["ap"], 4),
+            "held_out_small_ap": None if scores["small_ap"] is None else round(scores["small_ap"], 4),
+            "small_categories": scores["small"], "per_category": {k: round(x, 4) for k, x in scores["per_category"].items()},
+            "train_s": round(secs, 1), "total_s": round(total, 1), "images_per_s": round(cfg.steps * cfg.batch / secs, 1),
+            "train_loss_last10": float(np.mean(info["result"].losses[-10:])), "threads": threads, "cpu": cpu_model(),
+            "load_before_after": [load0, os.getloadavg()[0]]}
+
+
+def table(rows: list[dict]) -> str:
+    """The Markdown table of result lines."""
+    out = ["| variant | px | stem | head | loss | sampling | training frames | steps x batch | lr | held-out AP | small AP | worst 3 | train s | img/s | load |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        s = r["spec"]
+        worst = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["per_category"].items(), key=lambda kv: kv[1])[:3])
+        small = "–" if r["held_out_small_ap"] is None else f"{r['held_out_small_ap']:.3f}"
+        head = s["head"] + ("" if s["head"] == "pool" else f"{''.join(map(str, s['levels']))}")
+        out.append(f"| {r['variant']} | {s['input_size']} | {s['stem']} | {head} | {s['loss']} | {s['sampling']} | "
+                   f"{r.get('train_frames', '–')} | {r['steps']} x {r['batch']} | {r['lr']:g} | {r['held_out_ap']:.3f} | {small} | {worst} | {r['train_s']:.0f} | "
+                   f"{r['images_per_s']:.0f} | {r['load_before_after'][0]:.1f}-{r['load_before_after'][1]:.1f} |")
+    return "\n".join(out)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--arch", choices=("resnet", "patch"), default="resnet")
-    ap.add_argument("--size", type=int, choices=(64, 128), default=64)
-    ap.add_argument("--steps", type=int, default=300)
-    ap.add_argument("--batch", type=int, default=128)
-    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--variants", nargs="+", default=["today", "fpn-patch-128"], help="names from --list")
+    ap.add_argument("--data-root", default=None, help="data root with the demo world's corpus (default $AKGVP_DATA or ./data)")
+    ap.add_argument("--steps-scale", type=float, default=1.0, help="multiply every variant's steps (a quick look: 0.25)")
+    ap.add_argument("--batch", type=int, default=None, help="frames per step for every variant (default: each variant's)")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default=None, help="append each result as a JSON line to this file")
+    ap.add_argument("--print", dest="reprint", default=None, help="print the table of a results file and stop")
+    ap.add_argument("--list", action="store_true", help="list the variants and stop")
     a = ap.parse_args()
-    paths = world_paths("synthetic", "demo")
-    if not (corpus_dir(paths.base, a.size) / "manifest.json").is_file():
-        build_corpus(paths.base, "demo", a.size)
-    corpus = load_corpus(corpus_dir(paths.base, a.size))
-    torch.manual_seed(0)
-    model = make_net(a.arch, a.size)
-    tr, va = corpus.split()
-    target = torch.from_numpy(np.concatenate([corpus.near, corpus.in_view], 1).astype(np.float32))
-    bce = nn.BCEWithLogitsLoss()
-
-    def batch_loss(idx, flip):
-        frames = torch.from_numpy(np.ascontiguousarray(corpus.frames[idx]))
-        return bce(model(frames, None if flip is None else torch.from_numpy(flip)), target[idx])
-
-    cfg = loop.LoopConfig(steps=a.steps, batch=a.batch, lr=a.lr, threads=a.threads)
-    load0 = os.getloadavg()
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        res = loop.run(Path(tmp) / "variant.pt", model, cfg, loop.flipped_batch_loss(batch_loss, tr, cfg, 2), desc="variant", progress=False)
-        secs = time.perf_counter() - t0
-    val_conf = model.confidences(corpus.frames[va])
-    th = f1_thresholds(val_conf, corpus.near[va])
-    test_world = World.open(paths.scenes, get_profile("demo").scenes("test"))
-    conf = np.concatenate([model.confidences(np.asarray(s.frames)) for s in test_world.scenes])
-    y = np.asarray(test_world.category_visible, bool)
-    test = operating_point(conf, y, th)
-    print(json.dumps({"arch": a.arch, "size": a.size, "steps": a.steps, "batch": a.batch, "lr": a.lr,
-                      "val_ap": round(float(np.mean(list(per_category_ap(val_conf, corpus.near[va]).values()))), 3),
-                      "test_ap": round(test["ap_mean"], 3), "precision": round(test["precision_mean"], 3),
-                      "recall": round(test["recall_mean"], 3), "worst": sorted((round(v["ap"], 2), k) for k, v in test["per_category"].items())[:5], "train_loss_last10": float(np.mean(res.losses[-10:])),
-                      "images_per_s": round(a.steps * a.batch / secs), "cpu": cpu_model(), "load_before_after": [load0[0], os.getloadavg()[0]]}))
+    if a.list:
+        for k, v in VARIANTS.items():
+            v = {**BUDGET, **v}
+            scenes = f", first {v['train_scenes']} training scenes a type" if v.get("train_scenes") else ""
+            print(f"{k}: {DetectorSpec.model_validate(v['spec']).describe()}; {v['steps']} steps x {v['batch']}, lr {v['lr']:g}{scenes}")
+        return
+    if a.reprint:
+        print(table([json.loads(line) for line in Path(a.reprint).read_text().splitlines() if line.strip()]))
+        return
+    unknown = [v for v in a.variants if v not in VARIANTS]
+    if unknown:
+        sys.exit(f"unknown variants {unknown}; known: {sorted(VARIANTS)}")
+    rows = []
+    for name in a.variants:
+        rows.append(run_variant(name, a.data_root, a.steps_scale, a.batch, a.threads))
+        print(json.dumps(rows[-1]), flush=True)
+        if a.out:
+            with open(a.out, "a") as f:
+                f.write(json.dumps(rows[-1]) + "\n")
+    print(table(rows))
+    print(f"categories: {len(CATEGORIES)}; small = median share where near < {SMALL:.0%} of the frame in the held-out scenes")
 
 
 if __name__ == "__main__":

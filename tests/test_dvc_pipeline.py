@@ -74,3 +74,22 @@ def test_report_stages_read_what_the_family_stages_write():
     deps = {_fill(d, params) for d in stages["paper-claims"]["deps"] if d.startswith("reports/")}
     assert deps and deps <= tables, deps - tables
     assert {f"reports/{params['profile']}/claims.{x}" for x in ("md", "json")} == set(_outs(stages["paper-claims"], params))
+
+
+def test_detections_stage_feeds_every_reader_of_the_learned_detector():
+    """The cached confidences (stage detections) are the folder LearnedDetector reads in a run,
+    and every stage that reads them depends on it; the detector's frame side reaches the corpus
+    and the detector's pre-training from one param."""
+    from akgvp.rl.context import run_paths
+
+    params, stages = _params_and_stages()
+    cfg = RunConfig.model_validate({"world": params["world"], "profile": params["profile"], "detector": "learned", "data_root": "data"})
+    cache = str(run_paths(cfg).base / "detections")  # learned_detector's cache_root
+    assert _outs(stages["detections"], params) == [cache]
+    for name in ("graph-clip-learned", "graph-imagenet-learned", "perception"):
+        assert cache in {_fill(d, params) for d in stages[name]["deps"]}, name
+    assert cache in {_fill(d, params) for d in stages["family"]["do"]["deps"]}
+    assert isinstance(params["detector_size"], int)
+    assert "--detector-size ${detector_size}" in stages["corpus"]["cmd"] and "detector_size" in stages["corpus"]["params"]
+    assert stages["pretrain"]["foreach"]["detector"]["opts"] == "--size ${detector_size}"
+    assert "${item.opts}" in stages["pretrain"]["do"]["cmd"]

@@ -15,18 +15,40 @@ from akgvp.cli import main
 from akgvp.constants import CATEGORIES
 from akgvp.errors import InputError
 from akgvp.paths import world_paths
-from akgvp.pretrain.corpus import build_corpus, corpus_dir, corpus_scene_names, load_corpus
+from akgvp.pretrain.corpus import (
+    build_corpus,
+    corpus_dir,
+    corpus_scene_names,
+    detector_corpus_dir,
+    load_corpus,
+)
 from akgvp.pretrain.loop import LoopConfig
 from akgvp.profiles import PROFILES, get_profile
 
 CFG = dict(steps=8, batch=32, lr=2e-3, warmup=1, threads=1)
 
 
+#: Side of the tiny tests' detector frames: not the tiny scenes' 64 px, so they are rendered.
+DET_SIZE = 96
+DET_SPEC = dict(input_size=DET_SIZE, stem="patch", head="fpn")
+
+
 @pytest.fixture(scope="module")
-def tiny_corpus(tmp_path_factory):
+def tiny_corpus_base(tmp_path_factory):
     base = tmp_path_factory.mktemp("corpus") / "synthetic" / "tiny"
     build_corpus(base, "tiny", 64, seed=0, per_type=1)
-    return load_corpus(corpus_dir(base, 64))
+    build_corpus(base, "tiny", DET_SIZE, seed=0, per_type=2, detector=True)  # one held-out scene a type
+    return base
+
+
+@pytest.fixture(scope="module")
+def tiny_corpus(tiny_corpus_base):
+    return load_corpus(corpus_dir(tiny_corpus_base, 64))
+
+
+@pytest.fixture(scope="module")
+def tiny_det_corpus(tiny_corpus_base):
+    return load_corpus(detector_corpus_dir(tiny_corpus_base, DET_SIZE))
 
 
 def test_corpus_scenes_are_no_navigation_scene(tiny_corpus, tiny_world_root):
@@ -152,12 +174,72 @@ def test_pretrain_imagenet_loads_through_weights(tiny_corpus, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def tiny_detector(tiny_corpus, tmp_path_factory):
-    from akgvp.pretrain.detector import train_detector
+def tiny_detector(tiny_det_corpus, tmp_path_factory):
+    """The demo's kind of detector (patch stem, FPN head) on frames rendered at 96 px."""
+    from akgvp.pretrain.detector import DetectorSpec, train_detector
 
     out = tmp_path_factory.mktemp("det") / "detector.pt"
-    meta = train_detector(tiny_corpus, out, "tiny", LoopConfig(**CFG), progress=False)
+    meta = train_detector(tiny_det_corpus, out, "tiny", LoopConfig(**CFG), DetectorSpec(**DET_SPEC), progress=False)
     return out, meta
+
+
+def test_detector_corpus_holds_frames_rendered_at_its_side_and_their_labels(tiny_corpus, tiny_det_corpus, tiny_corpus_base):
+    from akgvp.scenes.synthetic.build import layout
+    from akgvp.scenes.synthetic.geometry import Geometry
+    from akgvp.scenes.synthetic.render import render_position
+
+    d, c = tiny_det_corpus, tiny_corpus
+    assert d.frames.shape[1:] == (DET_SIZE, DET_SIZE, 3) and d.name == "tiny-det96px" and c.name == "tiny-64px"
+    assert len(d.manifest["scenes"]) == 8 and len(d.split()[1]) > 0  # the last scene of each type held out
+    name = d.manifest["scenes"][0]
+    geom, _, positions, *_ = layout(name, get_profile("tiny"), 0)
+    geom = Geometry.from_json(geom.to_json())  # the geometry a scene stores
+    rgb, ids, _ = render_position(geom, positions[0], DET_SIZE, with_ids=True)
+    np.testing.assert_array_equal(d.frames[:16], rgb)  # rendered at its side, not resized
+    i, j = d.scene == 0, c.scene == c.manifest["scenes"].index(name)
+    np.testing.assert_array_equal(d.near[i], c.near[j])  # the contract's visibility, whatever the render
+    assert np.abs(d.area[i].astype(float) - c.area[j]).max() < 0.02  # areas from its own render's ids
+    # deflated on disk (the frames are most of it), and a rerun finds everything current
+    per_frame = {k: sum(f.stat().st_size for f in (tiny_corpus_base / "corpus" / k / "scenes").glob("*.npz")) / n
+                 for k, n in (("64px", c.n), (f"detector-{DET_SIZE}px", d.n))}
+    assert per_frame[f"detector-{DET_SIZE}px"] < per_frame["64px"]  # 2.25x the pixels, stored in less
+    status = build_corpus(tiny_corpus_base, "tiny", DET_SIZE, seed=0, per_type=2, detector=True)
+    assert set(status.values()) == {"up-to-date"}
+
+
+def test_scene_frames_render_at_the_detectors_side_unless_stored_at_it(tiny_world_root):
+    from akgvp.pretrain.detector import scene_frames
+    from akgvp.scenes.synthetic.geometry import Geometry
+    from akgvp.scenes.synthetic.render import render_position
+    from akgvp.scenes.world import World
+
+    scene = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, ["FloorPlan22"]).scenes[0]
+    stored = np.concatenate(list(scene_frames(scene, 64, positions=3)))
+    np.testing.assert_array_equal(stored, np.asarray(scene.frames))  # the tiny scenes are rendered at 64 px
+    big = list(scene_frames(scene, DET_SIZE, positions=3))
+    assert sum(len(b) for b in big) == scene.n_states and big[0].shape[1:] == (DET_SIZE, DET_SIZE, 3)
+    geom = Geometry.from_json(scene.extra["geometry"])
+    np.testing.assert_array_equal(big[-1][-16:], render_position(geom, scene.positions[-1], DET_SIZE))
+    foreign = dataclasses.replace(scene, extra={})  # a world without a renderer: its stored frames
+    assert next(scene_frames(foreign, DET_SIZE)).shape[1:] == (64, 64, 3)
+
+
+def test_fpn_detector_and_repeat_factor_sampling(tiny_det_corpus, tmp_path):
+    from akgvp.pretrain.detector import DetectorNet, DetectorSpec, repeat_factors
+
+    for spec in (DetectorSpec(**DET_SPEC), DetectorSpec(**DET_SPEC, levels=(1, 2, 3, 4)), DetectorSpec(input_size=DET_SIZE)):
+        net = DetectorNet(spec)
+        out = net(torch.from_numpy(tiny_det_corpus.frames[:3]))
+        assert out.shape == (3, 2 * len(CATEGORIES)) and torch.isfinite(out).all()
+    labels = np.zeros((100, 22), bool)
+    labels[:50, 0] = True   # common: f = 0.5 >= t
+    labels[:1, 1] = True    # rare: f = 0.01 -> sqrt(0.1 / 0.01)
+    r = repeat_factors(labels, 0.1)
+    assert r[0] == pytest.approx(np.sqrt(10)) and r[1] == 1.0 and r[60] == 1.0
+    with pytest.raises(InputError, match="manifest.json"):  # the corpus must be at the detector's side
+        from akgvp.pretrain.detector import train_detector
+
+        train_detector(tiny_det_corpus, tmp_path / "d.pt", "tiny", LoopConfig(**CFG), DetectorSpec(input_size=64))
 
 
 def test_detector_output_shape_and_range(tiny_detector, tiny_world_root, tmp_path):
@@ -250,13 +332,18 @@ def test_in_view_labels_rerender_the_navigation_scenes(tiny_world_root):
 
 
 def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
+    from akgvp.envs.episodes import Episode, start_candidates
     from akgvp.pretrain.detector import LearnedDetector
     from akgvp.pretrain.report import detector_metrics, render_markdown
     from akgvp.scenes.world import World
 
     test = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, get_profile("tiny").scenes("test"))
-    d = detector_metrics(LearnedDetector(tiny_detector[0]), test)
+    scene = test.scenes[0]
+    goal = int(np.flatnonzero(scene.categories_present)[0])
+    episodes = [Episode(scene.name, CATEGORIES[goal], int(s), int(scene.distances[s, goal])) for s in start_candidates(scene, goal)[:4]]
+    d = detector_metrics(LearnedDetector(tiny_detector[0]), test, episodes)
     assert d["per_category"] and 0.0 <= d["ap_mean"] <= 1.0
+    assert d["goals"]["episodes"] == 4 and set(d["goals"]["per_category"]) == {CATEGORIES[goal]}
     for v in d["per_category"].values():
         assert 0 <= v["precision"] <= 1 and 0 <= v["recall"] <= 1 and v["positives"] >= 5
     rep = {"world": "synthetic", "profile": "tiny", "test_scenes": test.names, "test_states": test.n_states,
@@ -268,7 +355,10 @@ def test_perception_report_detector_rows(tiny_detector, tiny_world_root):
     rep["object_size"] = {"per_category": {name: 0.01}}
     md = render_markdown(rep)
     assert "| `clip-rn50-tiny@random-init` | **RANDOM-INIT** (no pretraining) | 0.900 (0.800, 3) | – | 0.100 (0.000, 3) |" in md
-    assert d["stamp"] in md and f"| {name} | {d['per_category'][name]['positives']} | 1.00 % (41 px) |" in md  # 64 px input
+    assert d["stamp"] in md and f"| {name} | {d['per_category'][name]['positives']} | 1.00 % (92 px) |" in md  # 96 px input
+    g = d["goals"]
+    assert "Goals of the 4 test episodes" in md and f"**{100 * g['reported_at_first_success']:.1f} %**" in md
+    assert "| goal category | test episodes |" in md and f"| {CATEGORIES[goal]} | 4 |" in md
 
 
 def test_object_sizes_and_their_rank_correlation_with_a_score():
@@ -292,7 +382,7 @@ def test_object_sizes_and_their_rank_correlation_with_a_score():
 @pytest.mark.slow
 def test_default_perception_path_end_to_end(tiny_data, tmp_path, monkeypatch):
     """The demo's defaults on the tiny world, by the CLIs dvc.yaml runs: corpus -> the three
-    pre-trainings -> ``--weights inworld`` features -> graphs from the learned detector and the
+    pre-trainings -> the detections -> ``--weights inworld`` features -> graphs from the learned detector and the
     oracle -> Table I's AKGVP (CI) row (learned) and its upper-bound row (oracle), then the table."""
     import shutil
 
@@ -305,6 +395,7 @@ def test_default_perception_path_end_to_end(tiny_data, tmp_path, monkeypatch):
     assert main(["corpus", "build", *r, "--per-type", "1"]) == 0
     for kind in ("clip", "imagenet", "detector"):
         assert main(["pretrain", kind, *r, "--steps", "6", "--batch", "32", "--threads", "1"]) == 0
+    assert main(["detections", "build", *r]) == 0  # the dvc stage between the detector and its readers
     assert main(["features", "build", *r, "--encoder", "clip-rn50", "--weights", "inworld", "--threads", "1"]) == 0
     for det in ("learned", "oracle"):
         assert main(["graph", "build", *r, "--encoder", "clip-rn50", "--weights", "inworld", "--zones", "4",
@@ -359,3 +450,53 @@ def test_a_resumed_pretraining_reports_the_rate_of_the_steps_it_ran():
     assert _rate(100, 0, 8, 2.0) == "100 steps x 8 in 2.0 s (400 images/s)"
     assert _rate(100, 40, 8, 2.0) == "60 of 100 steps (resumed at 40) x 8 in 2.0 s (240 images/s)"
     assert "nan" not in _rate(100, 100, 8, 0.0) and "already done" in _rate(100, 100, 8, 0.0)
+
+
+def test_detections_build_caches_every_state_once(tiny_detector, tiny_world_root, tmp_path, capsys):
+    """``akgvp detections build``: the confidences of every scene of the world, rendered at the
+    detector's side, in the cache the runs read; a rerun computes nothing; a bad file is exit 2."""
+    from akgvp.pretrain.detector import LearnedDetector
+    from akgvp.scenes.world import World
+
+    base = world_paths("synthetic", "tiny", tmp_path).base
+    base.mkdir(parents=True)
+    (base / "scenes").symlink_to(world_paths("synthetic", "tiny", tiny_world_root).scenes)
+    r = ["detections", "build", "--profile", "tiny", "--data-root", str(tmp_path), "--detector-weights", str(tiny_detector[0])]
+    assert main([*r, "--workers", "2"]) == 0
+    assert "16 scenes (16 computed), 2608 states at 96 px" in capsys.readouterr().err
+    det = LearnedDetector(tiny_detector[0], base / "detections")
+    world = World.open(base / "scenes", get_profile("tiny").all_scenes())
+    assert len(list(det.cache_root.glob("*.npy"))) == len(world.scenes)
+    scene = world.scenes[3]
+    np.testing.assert_array_equal(det.confidences(scene), det.compute(scene).astype(np.float16).astype(np.float32))
+    assert main([*r, "--workers", "1"]) == 0
+    assert "(0 computed)" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"no")
+    assert main([*r[:-1], str(bad)]) == 2 and "bad.pt" in capsys.readouterr().err
+
+
+def test_first_success_state_follows_the_shortest_path(tiny_world_root):
+    from akgvp.envs.episodes import Episode, start_candidates
+    from akgvp.pretrain.report import first_success_state, goal_detection
+    from akgvp.scenes.world import World
+
+    scene = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, ["FloorPlan22"]).scenes[0]
+    c = int(np.flatnonzero(scene.categories_present)[0])
+    episodes = []
+    for start in start_candidates(scene, c)[::5]:
+        end = first_success_state(scene, int(start), c)
+        assert scene.category_visible[end, c] and scene.distances[end, c] == 0
+        # it is reached in exactly the shortest number of moves: walk it again, counting
+        s, d, n = int(start), np.asarray(scene.distances[:, c]), 0
+        while d[s] > 0:
+            s, n = next(int(t) for t in scene.transitions[s] if d[t] == d[s] - 1), n + 1
+        assert s == end and n == scene.distances[start, c]
+        episodes.append(Episode(scene.name, CATEGORIES[c], int(start), n))
+    assert len(episodes) >= 3
+    oracle = {scene.name: scene.category_visible}
+    got = goal_detection(oracle, {scene.name: scene}, episodes, {CATEGORIES[c]: 0.5})
+    assert got["reported_at_first_success"] == 1.0 and got["per_category"][CATEGORIES[c]] == {
+        "episodes": len(episodes), "recall": 0.5, "reported_at_first_success": 1.0}
+    blind = {scene.name: np.zeros_like(scene.category_visible)}
+    assert goal_detection(blind, {scene.name: scene}, episodes, {})["reported_at_first_success"] == 0.0
