@@ -500,3 +500,19 @@ def test_first_success_state_follows_the_shortest_path(tiny_world_root):
         "episodes": len(episodes), "recall": 0.5, "reported_at_first_success": 1.0}
     blind = {scene.name: np.zeros_like(scene.category_visible)}
     assert goal_detection(blind, {scene.name: scene}, episodes, {})["reported_at_first_success"] == 0.0
+
+
+def test_a_detector_file_without_a_spec_reads_the_stored_frames(tmp_path, tiny_world_root):
+    """Files from before the detector had a side of its own: global pool, the scenes' frames."""
+    from akgvp.pretrain.checkpoint import save_weights
+    from akgvp.pretrain.detector import DetectorNet, DetectorSpec, LearnedDetector
+    from akgvp.scenes.world import World
+
+    net = DetectorNet(DetectorSpec(input_size=DET_SIZE))
+    out = tmp_path / "old.pt"
+    save_weights(out, net.state_dict(), {"kind": "detector", "corpus": "old", "steps": 1, "input_size": DET_SIZE,
+                                         "thresholds": [0.5] * len(CATEGORIES)})
+    det = LearnedDetector(out)
+    assert (det.spec.frames, det.spec.head, det.input_size) == ("stored", "pool", DET_SIZE)
+    scene = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, ["FloorPlan222"]).scenes[0]
+    np.testing.assert_allclose(det.compute(scene), net.confidences(np.asarray(scene.frames)), atol=1e-6)

@@ -181,11 +181,11 @@ def _write_scene(path: Path, arrays: dict[str, np.ndarray], meta: dict, compress
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _read_scene(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+def _read_scene(path: Path, keys: tuple[str, ...] = ARRAYS) -> tuple[dict, dict[str, np.ndarray]]:
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in ARRAYS}
+            arrays = {k: z[k] for k in keys}
     except (OSError, ValueError, KeyError, json.JSONDecodeError) as e:
         raise InputError(path, "corpus scene", f"an .npz with meta and {list(ARRAYS)} (rerun `akgvp corpus build`)",
                          f"{type(e).__name__}: {e}"[:200]) from None
@@ -309,23 +309,38 @@ class Corpus:
 
 
 def load_corpus(path: Path) -> Corpus:
-    """Read a corpus folder written by :func:`build_corpus`; missing or bad files name the file."""
+    """Read a corpus folder written by :func:`build_corpus`; missing or bad files name the file.
+    The labels first, then the frames straight into one array (no second copy of the largest
+    part), two scenes at a time (deflate releases the GIL)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ..io import read_json
+
     path = Path(path)
     mfile = path / "manifest.json"
     if not mfile.is_file():
         raise InputError(mfile, "corpus", "a pre-training corpus (run `akgvp corpus build`)", "missing")
-    from ..io import read_json
-
     manifest = read_json(mfile, "a corpus manifest")
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in (*ARRAYS, "scene")}
-    for i, name in enumerate(manifest.get("scenes", [])):
-        spath = path / "scenes" / f"{name}.npz"
-        if not spath.is_file():
-            raise InputError(spath, "corpus scene", "a built corpus scene (rerun `akgvp corpus build`)", "missing")
-        _, arrays = _read_scene(spath)
-        for k in ARRAYS:
-            parts[k].append(arrays[k])
-        parts["scene"].append(np.full(len(arrays["frames"]), i, np.int16))
-    if not parts["frames"]:
+    files = [path / "scenes" / f"{name}.npz" for name in manifest.get("scenes", [])]
+    if not files:
         raise InputError(mfile, "scenes", "at least one corpus scene", manifest.get("scenes"))
-    return Corpus(path, manifest, **{k: np.concatenate(v) for k, v in parts.items()})
+    for f in files:
+        if not f.is_file():
+            raise InputError(f, "corpus scene", "a built corpus scene (rerun `akgvp corpus build`)", "missing")
+    labels = [k for k in ARRAYS if k != "frames"]
+    with ThreadPoolExecutor(2) as pool:
+        parts = [a for _m, a in pool.map(lambda f: _read_scene(f, tuple(labels)), files)]
+        ends = np.cumsum([len(a["near"]) for a in parts])
+        first = _read_scene(files[0], ("frames",))[1]["frames"]
+        frames = np.empty((int(ends[-1]), *first.shape[1:]), first.dtype)
+
+        def fill(i: int) -> None:
+            got = first if i == 0 else _read_scene(files[i], ("frames",))[1]["frames"]
+            if got.shape[1:] != first.shape[1:] or len(got) != ends[i] - (ends[i - 1] if i else 0):
+                raise InputError(files[i], "frames", f"{len(parts[i]['near'])} frames of {first.shape[1:]}", got.shape)
+            frames[ends[i] - len(got):ends[i]] = got
+
+        list(pool.map(fill, range(len(files))))
+    arrays = {k: np.concatenate([a[k] for a in parts]) for k in labels}
+    scene = np.concatenate([np.full(len(a["near"]), i, np.int16) for i, a in enumerate(parts)])
+    return Corpus(path, manifest, frames=frames, scene=scene, **arrays)

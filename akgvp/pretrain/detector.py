@@ -55,7 +55,8 @@ class DetectorSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    input_size: int = Field(64, ge=32, le=448, description="Side in px of the frames the detector reads (rendered at that side).")
+    input_size: int = Field(64, ge=32, le=448, description="Side in px of the frames the detector reads.")
+    frames: Literal["rendered", "stored"] = Field("rendered", description="rendered: at input_size, from a synthetic scene's geometry (scene_frames); stored: the scene's stored frames, resized (detector files written before the detector had a side of its own).")
     stem: Literal["resnet", "patch"] = Field("resnet", description="resnet: torchvision's 7x7 stride-2 conv + max-pool; patch: an 8x8 stride-4 conv + max-pool.")
     head: Literal["pool", "fpn"] = Field("pool", description="pool: global average pool + fc; fpn: torchvision FeaturePyramidNetwork, 1x1 classifier per cell, max over cells and levels.")
     levels: tuple[int, ...] = Field((2, 3, 4), description="Trunk stages (1-4) the FPN reads (head fpn only).")
@@ -209,14 +210,15 @@ def default_detector_weights(base: str | Path) -> Path:
     return Path(base) / "pretrained" / "detector.pt"
 
 
-def scene_frames(scene, size: int, positions: int = 32) -> Iterator[np.ndarray]:
+def scene_frames(scene, size: int, positions: int = 32, render: bool = True) -> Iterator[np.ndarray]:
     """The frames the detector reads from ``scene``, in state order, ``positions`` positions
     (x 16 views) at a time: rendered at ``size`` from the geometry a synthetic scene stores
     (:func:`~.corpus.detector_frames`, as the corpus's), unless its stored frames were rendered at
-    that very side; the stored frames of any other world (the network resizes them)."""
+    that very side; the stored frames of any other world, or without ``render`` (the network
+    resizes them)."""
     frames = scene.frames
     params = (scene.extra or {}).get("params") or {}
-    geometry = (scene.extra or {}).get("geometry")
+    geometry = (scene.extra or {}).get("geometry") if render else None
     native = frames.shape[1] == size and params.get("image_size", size) == size
     step = positions * VIEWS_PER_POSITION
     if geometry is None or native:
@@ -245,7 +247,7 @@ class LearnedDetector:
         if meta.get("kind") != "detector" or len(meta.get("thresholds", [])) != C:
             raise InputError(self.path, "akgvp_pretrain", "a detector file written by `akgvp pretrain detector`", meta.get("kind"))
         try:
-            self.spec = DetectorSpec.model_validate(meta.get("spec") or {"input_size": int(meta["input_size"])})
+            self.spec = DetectorSpec.model_validate(meta.get("spec") or {"input_size": int(meta["input_size"]), "frames": "stored"})
         except (ValueError, KeyError) as e:
             raise InputError(self.path, "akgvp_pretrain.spec", "a DetectorSpec", str(e)[:200]) from None
         self.meta = meta
@@ -302,7 +304,7 @@ class LearnedDetector:
 
         out = []
         t = time.perf_counter()
-        for frames in scene_frames(scene, self.input_size):
+        for frames in scene_frames(scene, self.input_size, render=self.spec.frames == "rendered"):
             t1 = time.perf_counter()
             out.append(self.net.confidences(frames))
             t2 = time.perf_counter()
