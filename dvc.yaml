@@ -38,11 +38,10 @@ stages:
       - data/${world}/${profile}/corpus
   pretrain:
     foreach:
-      clip: {file: "clip-rn50${tag_suffix}.pt", code: akgvp/pretrain/clip.py, opts: ""}
-      imagenet: {file: "imagenet-rn50${tag_suffix}.pt", code: akgvp/pretrain/imagenet.py, opts: ""}
-      detector: {file: detector.pt, code: akgvp/pretrain/detector.py, opts: "--size ${detector_size}"}
+      clip: {file: "clip-rn50${tag_suffix}.pt", code: akgvp/pretrain/clip.py}
+      imagenet: {file: "imagenet-rn50${tag_suffix}.pt", code: akgvp/pretrain/imagenet.py}
     do:
-      cmd: akgvp pretrain ${key} --profile ${profile} --world ${world} --scale ${encoder_scale} ${item.opts} --out data/${world}/${profile}/pretrained/${item.file}
+      cmd: akgvp pretrain ${key} --profile ${profile} --world ${world} --scale ${encoder_scale} --out data/${world}/${profile}/pretrained/${item.file}
       params: [encoder_scale]
       deps:
         - data/${world}/${profile}/corpus
@@ -50,6 +49,18 @@ stages:
       outs:
         - data/${world}/${profile}/pretrained/${item.file}
         - data/${world}/${profile}/pretrained/${item.file}.stamp.json
+  # The detector's trunk starts from the in-world ImageNet encoder (its spec's init: imagenet,
+  # akgvp/pretrain/cli.py detector_spec), so it follows pretrain@imagenet.
+  pretrain-detector:
+    cmd: akgvp pretrain detector --profile ${profile} --world ${world} --scale ${encoder_scale} --size ${detector_size} --out data/${world}/${profile}/pretrained/detector.pt
+    params: [encoder_scale, detector_size]
+    deps:
+      - data/${world}/${profile}/corpus
+      - data/${world}/${profile}/pretrained/imagenet-rn50${tag_suffix}.pt
+      - akgvp/pretrain/detector.py
+    outs:
+      - data/${world}/${profile}/pretrained/detector.pt
+      - data/${world}/${profile}/pretrained/detector.pt.stamp.json
   detections:
     cmd: akgvp detections build --profile ${profile} --world ${world}
     deps:

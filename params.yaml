@@ -15,10 +15,11 @@ imagenet_weights: inworld           # ImageNet RN50: inworld (stage pretrain@ima
 # and far more to pre-train; `-S encoder_scale=full -S tag_suffix=` for the paper's RN50.
 encoder_scale: tiny                 # tiny | full | auto (the profile's)
 tag_suffix: -tiny                   # encoder-tag suffix matching encoder_scale: "-tiny" (tiny) | "" (full)
-detector: learned                   # what reports goal objects to every Done gate and detection row: learned (stage pretrain@detector) | oracle (ground truth) | none
-# Side in px of the frames the learned detector reads, rendered at it (stages corpus, pretrain@detector,
+detector: learned                   # what reports goal objects to every Done gate and detection row: learned (stage pretrain-detector) | oracle (ground truth) | none
+# Side in px of the frames the learned detector reads, rendered at it (stages corpus, pretrain-detector,
 # detections), independent of the encoders' 64 px; chosen on the corpus's held-out scenes
-# (benchmarks/detector_variants.py, docs/encoders.md). The tiny profile's scenes are 64 px: -S detector_size=64.
-detector_size: 128
+# (benchmarks/detector_variants.py, docs/encoders.md): 64 px with the FPN head beat 96 and 128 px at
+# the budgets measured, so the detections read the scenes' stored frames.
+detector_size: 64
 zones: auto                         # M of the knowledge graphs; auto = the profile's (8; tiny: 4, its rooms are small)
 jobs: 2                             # runs in parallel (process pool)

@@ -52,7 +52,7 @@ def tiny_pipeline_data(tiny_world_root, tmp_path_factory):
     scale = ["--scale", params["encoder_scale"]]
     assert main(["episodes", "build", *base]) == 0
     assert main(["corpus", "build", *base, *scale]) == 0
-    for kind in ("clip", "detector"):
+    for kind in ("clip", "imagenet", "detector"):  # the detector's trunk starts from the ImageNet encoder
         assert main(["pretrain", kind, *base, *scale]) == 0
     enc = ["--encoder", "clip-rn50", "--weights", params["weights"], *scale]
     assert main(["features", "build", *base, *enc]) == 0

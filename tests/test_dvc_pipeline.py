@@ -91,5 +91,20 @@ def test_detections_stage_feeds_every_reader_of_the_learned_detector():
     assert cache in {_fill(d, params) for d in stages["family"]["do"]["deps"]}
     assert isinstance(params["detector_size"], int)
     assert "--detector-size ${detector_size}" in stages["corpus"]["cmd"] and "detector_size" in stages["corpus"]["params"]
-    assert stages["pretrain"]["foreach"]["detector"]["opts"] == "--size ${detector_size}"
-    assert "${item.opts}" in stages["pretrain"]["do"]["cmd"]
+    det = stages["pretrain-detector"]
+    assert "--size ${detector_size}" in det["cmd"] and "detector_size" in det["params"]
+    assert Path(_outs(det, params)[0]) == run_paths(cfg).base / "pretrained" / "detector.pt"  # the file learned runs read
+
+
+def test_the_detector_pretraining_follows_the_encoder_its_trunk_starts_from():
+    """The demo's detector starts from the in-world ImageNet encoder: its stage depends on that
+    file (so DVC runs pretrain@imagenet first and retrains the detector when it changes)."""
+    from akgvp.paths import world_paths
+    from akgvp.pretrain.cli import default_weights, detector_spec
+
+    params, stages = _params_and_stages()
+    assert detector_spec(params["profile"]).init == "imagenet"
+    imagenet = str(default_weights(world_paths(params["world"], params["profile"], "data").base, "imagenet", params["encoder_scale"]))
+    made = {o for k, item in stages["pretrain"]["foreach"].items()
+            for o in _outs(stages["pretrain"]["do"], {**params, "key": k, "item.file": item["file"]})}
+    assert imagenet in made and imagenet in {_fill(d, params) for d in stages["pretrain-detector"]["deps"]}

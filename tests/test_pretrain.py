@@ -175,7 +175,8 @@ def test_pretrain_imagenet_loads_through_weights(tiny_corpus, tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_detector(tiny_det_corpus, tmp_path_factory):
-    """The demo's kind of detector (patch stem, FPN head) on frames rendered at 96 px."""
+    """An FPN detector (patch stem, random start) on frames rendered at 96 px (not the tiny scenes'
+    64, so the detections render them)."""
     from akgvp.pretrain.detector import DetectorSpec, train_detector
 
     out = tmp_path_factory.mktemp("det") / "detector.pt"
@@ -240,6 +241,37 @@ def test_fpn_detector_and_repeat_factor_sampling(tiny_det_corpus, tmp_path):
         from akgvp.pretrain.detector import train_detector
 
         train_detector(tiny_det_corpus, tmp_path / "d.pt", "tiny", LoopConfig(**CFG), DetectorSpec(input_size=64))
+
+
+def test_an_imagenet_init_starts_the_trunk_from_the_encoder_file(tiny_corpus, tiny_det_corpus, tiny_detector, tiny_corpus_base,
+                                                                 tmp_path, capsys):
+    """``init: imagenet``: every stem and stage tensor of the detector's trunk is the in-world
+    ImageNet encoder's; a file of another network, or no file, is an InputError."""
+    from akgvp.pretrain.checkpoint import load_weights
+    from akgvp.pretrain.detector import DetectorNet, DetectorSpec, fit_detector, load_trunk
+    from akgvp.pretrain.imagenet import train_imagenet
+
+    enc = tmp_path / "imagenet.pt"
+    meta = train_imagenet(tiny_corpus, enc, "tiny", LoopConfig(**CFG), progress=False)
+    state, _ = load_weights(enc)
+    spec = DetectorSpec(input_size=DET_SIZE, head="fpn", init="imagenet")
+    net = DetectorNet(spec)
+    assert not torch.equal(net.body.state_dict()["conv1.weight"], state["conv1.weight"])  # seeded, not the file's
+    assert meta["stamp"].endswith(load_trunk(net, enc)[:12])  # the file's sha256, for the detector's stamp
+    got = net.body.state_dict()
+    assert len(got) > 20 and all(torch.equal(v, state[k]) for k, v in got.items())
+    with pytest.raises(InputError, match="state_dict"):  # the patch stem is not the encoder's 7x7 conv
+        load_trunk(DetectorNet(DetectorSpec(**DET_SPEC, init="imagenet")), enc)
+    with pytest.raises(InputError, match="state_dict"):  # a detector file is no ImageNet encoder
+        load_trunk(DetectorNet(spec), tiny_detector[0])
+    with pytest.raises(InputError, match="init"):
+        fit_detector(tiny_det_corpus, spec, LoopConfig(**CFG), tmp_path / "d.pt", "d", progress=False)
+    # the profile's detector (init: imagenet) before `akgvp pretrain imagenet`: exit 2 naming the file
+    r = ["pretrain", "detector", "--profile", "tiny", "--data-root", str(tiny_corpus_base.parents[1]), "--size", str(DET_SIZE),
+         "--steps", "2", "--batch", "8", "--threads", "1", "--out", str(tmp_path / "d.pt")]
+    assert main(r) == 2 and "imagenet-rn50-tiny.pt" in capsys.readouterr().err and not (tmp_path / "d.pt").exists()
+    assert main([*r, "--init-weights", str(enc)]) == 0
+    assert load_weights(tmp_path / "d.pt")[1]["init_sha256"].startswith(meta["stamp"].rsplit(":", 1)[1])
 
 
 def test_detector_output_shape_and_range(tiny_detector, tiny_world_root, tmp_path):

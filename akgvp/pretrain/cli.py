@@ -20,13 +20,14 @@ WEIGHT_NAMES = {"clip": "clip-rn50", "imagenet": "imagenet-rn50", "detector": "d
 
 def detector_spec(profile: str, size: int | None = None):
     """The learned detector of ``profile`` (:class:`~.detector.DetectorSpec`), reading frames of
-    side ``size`` (default: the profile's): the demo's network and side chosen on the corpus's
-    held-out scenes; tiny: the same network at the tiny world's 64 px; paper-size: at its 224 px."""
+    side ``size`` (default: the profile's): the demo's network, side, sampling and start chosen on
+    the corpus's held-out scenes' mean AP (docs/encoders.md), the tiny profile's the same;
+    paper-size: at its 224 px, from a random start (its ImageNet encoder is the full RN50, not the
+    detector's trunk)."""
     from .detector import DetectorSpec
 
-    demo = DetectorSpec(input_size=128, stem="patch", head="fpn")
-    spec = {"tiny": demo.model_copy(update={"input_size": 64}), "demo": demo}.get(
-        profile, demo.model_copy(update={"input_size": 224}))
+    demo = DetectorSpec(input_size=64, stem="resnet", head="fpn", sampling="repeat-factor", init="imagenet")
+    spec = {"tiny": demo, "demo": demo}.get(profile, demo.model_copy(update={"input_size": 224, "init": "random"}))
     return spec if size is None else DetectorSpec.model_validate({**spec.model_dump(), "input_size": size})
 
 
@@ -61,6 +62,9 @@ def register(sub) -> None:
         if kind == "detector":
             q.add_argument("--size", type=int, default=None,
                            help="side of its frames (a corpus/detector-<size>px must exist; default: the profile's detector's)")
+            q.add_argument("--init-weights", default=None,
+                           help="ImageNet encoder file its trunk starts from when its spec's init is imagenet "
+                                "(default: the in-world one, <data>/<world>/<profile>/pretrained/imagenet-rn50[-tiny].pt)")
         q.set_defaults(func=cmd_pretrain, kind=kind)
     r = psub.add_parser("report", help="reports/<profile>/perception.md|json: probes, CLIP retrieval and the detector on the test scenes")
     _world_args(r)
@@ -194,7 +198,13 @@ def cmd_pretrain(args) -> int:
     corpus = load_corpus(detector_corpus_dir(base, spec.input_size) if spec else corpus_dir(base, size))
     out = Path(args.out) if args.out else default_weights(base, args.kind, scale)
     cfg = LoopConfig(steps=steps, batch=batch, lr=args.lr, seed=args.seed, threads=args.threads)
-    meta = _trainer(args.kind)(corpus, out, scale, cfg, spec) if spec else _trainer(args.kind)(corpus, out, scale, cfg)
+    if spec is None:
+        meta = _trainer(args.kind)(corpus, out, scale, cfg)
+    else:
+        init = Path(args.init_weights) if args.init_weights else default_weights(base, "imagenet", scale)
+        if spec.init == "imagenet" and not init.is_file():
+            raise InputError(init, "file", "the ImageNet encoder the detector's trunk starts from (run `akgvp pretrain imagenet` first)", "missing")
+        meta = _trainer(args.kind)(corpus, out, scale, cfg, spec, init_weights=init if spec.init == "imagenet" else None)
     print(f"pretrain {args.kind}: {out} stamp {meta['stamp']}; eval loss {meta['eval_loss_before']:.4f} -> "
           f"{meta['eval_loss_after']:.4f}; {_rate(steps, meta.get('resumed_at') or 0, batch, meta['seconds'])}", file=sys.stderr)
     return 0

@@ -18,6 +18,10 @@ What the network looks like is a :class:`DetectorSpec`, stored in the weights fi
   ResNet stem's 7x7 stride-2 costs at half of it.
 * ``input_size``: the side of the frames it reads, rendered at that side (the synthetic renderer
   is deterministic, :func:`~.corpus.detector_frames`), independent of the encoders' input.
+* ``sampling: repeat-factor`` draws the frames of rare categories more often (LVIS);
+  ``init: imagenet`` starts the stem and stages from the in-world ImageNet encoder (the same
+  ResNet at the tiny scale, trained on the same corpus), as the papers' detectors start from
+  ImageNet.
 
 Per category the operating threshold maximises F1 on the corpus's held-out scenes (never the
 navigation scenes). ``Obs.visible`` = confidence >= threshold; the confidences of every state of
@@ -56,6 +60,7 @@ class DetectorSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     input_size: int = Field(64, ge=32, le=448, description="Side in px of the frames the detector reads.")
+    init: Literal["random", "imagenet"] = Field("random", description="random: seeded initialisation; imagenet: the trunk starts from the in-world ImageNet encoder's weights (the same ResNet class at the tiny scale), as the papers' detectors start from ImageNet.")
     frames: Literal["rendered", "stored"] = Field("rendered", description="rendered: at input_size, from a synthetic scene's geometry (scene_frames); stored: the scene's stored frames, resized (detector files written before the detector had a side of its own).")
     stem: Literal["resnet", "patch"] = Field("resnet", description="resnet: torchvision's 7x7 stride-2 conv + max-pool; patch: an 8x8 stride-4 conv + max-pool.")
     head: Literal["pool", "fpn"] = Field("pool", description="pool: global average pool + fc; fpn: torchvision FeaturePyramidNetwork, 1x1 classifier per cell, max over cells and levels.")
@@ -67,7 +72,7 @@ class DetectorSpec(BaseModel):
 
     def describe(self) -> str:
         head = "global pool + fc" if self.head == "pool" else f"FPN({self.fpn_channels}) over layer{list(self.levels)}, max over cells"
-        return (f"{TRUNK}, {self.stem} stem, {head}, {self.input_size} px, {self.loss} loss, {self.sampling} sampling; "
+        return (f"{TRUNK}, {self.stem} stem, {head}, {self.input_size} px, {self.init} init, {self.loss} loss, {self.sampling} sampling; "
                 "outputs near (22) + in_view (22)")
 
 
@@ -155,17 +160,38 @@ def make_loss(spec: DetectorSpec):
     return nn.BCEWithLogitsLoss()
 
 
+def load_trunk(model: DetectorNet, weights: str | Path) -> str:
+    """Start ``model``'s trunk (its stem and stages) from an ImageNet encoder file (``akgvp pretrain
+    imagenet`` at the tiny scale: the same ResNet); the file's sha256."""
+    from ..encoders.base import file_sha256
+    from .checkpoint import load_weights
+
+    state, _meta = load_weights(weights)
+    trunk = model.net if model.spec.head == "pool" else model.body
+    own = trunk.state_dict()
+    picked = {k: v for k, v in state.items() if k in own and not k.startswith("fc.")}
+    if len(picked) < len([k for k in own if not k.startswith("fc.")]) or any(own[k].shape != v.shape for k, v in picked.items()):
+        raise InputError(weights, "state_dict", "the tiny ImageNet encoder's ResNet (the detector's trunk)", f"{len(picked)} matching tensors")
+    trunk.load_state_dict(picked, strict=False)
+    return file_sha256(Path(weights))
+
+
 def fit_detector(corpus, spec: DetectorSpec, cfg, out, desc: str, progress: bool = True,
-                 train_idx: np.ndarray | None = None) -> tuple[DetectorNet, dict]:
+                 train_idx: np.ndarray | None = None, init_weights: str | Path | None = None) -> tuple[DetectorNet, dict]:
     """Train a :class:`DetectorNet` of ``spec`` on the corpus's training scenes (or the frames
-    ``train_idx`` among them); ``(net, info)`` with its F1 thresholds on the held-out scenes and
-    the loop's losses and seconds."""
+    ``train_idx`` among them), its trunk from ``init_weights`` when ``spec.init`` is imagenet;
+    ``(net, info)`` with its F1 thresholds on the held-out scenes and the loop's losses and seconds."""
     from . import loop
 
     if int(corpus.manifest["size"]) != spec.input_size:
         raise InputError(corpus.path / "manifest.json", "size", f"a corpus of {spec.input_size}-px frames (the detector's input)",
                          corpus.manifest["size"])
     model = DetectorNet(spec)
+    init_sha = None
+    if spec.init == "imagenet":
+        if init_weights is None:
+            raise InputError(None, "init", "the in-world ImageNet encoder file to start the trunk from", None)
+        init_sha = load_trunk(model, init_weights)
     all_train, val_idx = corpus.split()
     train_idx = all_train if train_idx is None else np.intersect1d(train_idx, all_train)
     target = torch.from_numpy(np.concatenate([corpus.near, corpus.in_view], 1).astype(np.float32))
@@ -182,19 +208,21 @@ def fit_detector(corpus, spec: DetectorSpec, cfg, out, desc: str, progress: bool
     after = loop.held_out_loss(batch_loss, model, train_idx, val_idx, cfg)
     pool = val_idx if len(val_idx) else train_idx
     thresholds = f1_thresholds(model.confidences(corpus.frames[pool]), corpus.near[pool])
-    return model, {"thresholds": thresholds, "eval_loss_before": before, "eval_loss_after": after, "result": res}
+    return model, {"thresholds": thresholds, "init_sha256": init_sha, "eval_loss_before": before, "eval_loss_after": after, "result": res}
 
 
-def train_detector(corpus, out, scale: str, cfg, spec: DetectorSpec | None = None, progress: bool = True) -> dict:
-    """Train on ``corpus``; thresholds from its held-out scenes; write ``out`` (weights + stamp)."""
+def train_detector(corpus, out, scale: str, cfg, spec: DetectorSpec | None = None, progress: bool = True,
+                   init_weights: str | Path | None = None) -> dict:
+    """Train on ``corpus`` (the trunk from ``init_weights`` when ``spec.init`` is imagenet);
+    thresholds from its held-out scenes; write ``out`` (weights + stamp)."""
     from . import loop
     from .checkpoint import save_weights
 
     spec = spec or DetectorSpec(input_size=int(corpus.manifest["size"]))
-    model, info = fit_detector(corpus, spec, cfg, out, f"pretrain detector ({corpus.name})", progress)
+    model, info = fit_detector(corpus, spec, cfg, out, f"pretrain detector ({corpus.name})", progress, init_weights=init_weights)
     res = info["result"]
     meta = {"kind": "detector", "arch": spec.describe(), "spec": spec.model_dump(mode="json"), "input_size": model.input_size,
-            "corpus": corpus.name, "steps": cfg.steps, "batch": cfg.batch, "lr": cfg.lr, "seed": cfg.seed,
+            "corpus": corpus.name, "init_sha256": info["init_sha256"], "steps": cfg.steps, "batch": cfg.batch, "lr": cfg.lr, "seed": cfg.seed,
             "loss": f"{spec.loss} (near + in_view)", "thresholds": [float(t) for t in info["thresholds"]],
             "threshold_rule": "max F1 on the corpus's held-out scenes",
             "eval_loss_before": info["eval_loss_before"], "eval_loss_after": info["eval_loss_after"], "seconds": res.seconds,
