@@ -1,17 +1,19 @@
 """Detector variants side by side on the corpus's held-out scenes: what a network, a frame side,
 a loss, a sampling or a budget buys, in one run and one table.
 
-    .venv/bin/python benchmarks/detector_variants.py --data-root DATA --variants today fpn-128 fpn-128-focal
+    .venv/bin/python benchmarks/detector_variants.py --data-root DATA --variants fpn-64-rfs-imagenet fpn-64-rfs
     .venv/bin/python benchmarks/detector_variants.py --list
-    .venv/bin/python benchmarks/detector_variants.py --print results.jsonl   # the table again, no training
+    .venv/bin/python benchmarks/detector_variants.py --print results.jsonl --data-root DATA  # the table again, no training
 
 Each variant (:data:`VARIANTS`: a :class:`~akgvp.pretrain.detector.DetectorSpec` and a budget) is
 trained by the pre-training's own code (:func:`akgvp.pretrain.detector.fit_detector`: the loop,
 its AdamW schedule, flipped batches) on the training scenes of the demo corpus whose frames have
-the variant's side (``corpus/detector-<side>px``, built first when missing: ``build_corpus``), and
+the variant's side (``corpus/detector-<side>px``, built first when missing: ``build_corpus``;
+``init: imagenet`` variants start from the world's in-world ImageNet encoder file), and
 scored on the corpus's held-out scenes, never on a navigation scene: mean per-category AP of the
 near label (categories with >= 5 positives), the mean over the categories whose median size where
-near is under 1 % of the frame, the worst categories, the training seconds and images/s, the CPU
+near is under 1 % of the frame, the goal categories of the demo's test episodes (by name) under
+0.3, the worst categories, the training seconds and images/s, the CPU
 and the load. Every result is a JSON line (``--out`` appends them), and the table is printed from
 those lines. ``--steps`` / ``--batch`` scale every budget down for a quick look.
 """
@@ -43,6 +45,12 @@ VARIANTS: dict[str, dict] = {
     "fpn-64-rfs": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor"}},
     "fpn-64-focal": {"spec": {"input_size": 64, "head": "fpn", "loss": "focal"}},
     "fpn-64-lr4e-3": {"spec": {"input_size": 64, "head": "fpn"}, "lr": 4e-3},
+    "fpn-96": {"spec": {"input_size": 96, "head": "fpn"}},
+    "fpn-96-rfs": {"spec": {"input_size": 96, "head": "fpn", "sampling": "repeat-factor"}},
+    "fpn-96-rfs-imagenet": {"spec": {"input_size": 96, "head": "fpn", "sampling": "repeat-factor", "init": "imagenet"}},
+    "fpn-64-rfs-imagenet": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor", "init": "imagenet"}},
+    "fpn1-64-rfs": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor", "levels": [1, 2, 3, 4]}},
+    "fpn-64-rfs-lr4e-3": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor"}, "lr": 4e-3},
     "fpn-patch-96": {"spec": {"input_size": 96, **FPN}},
     "fpn-patch-128": {"spec": {"input_size": 128, **FPN}},
     "fpn1-patch-128": {"spec": {"input_size": 128, **FPN, "levels": [1, 2, 3, 4]}},
@@ -67,8 +75,18 @@ def held_out_scores(conf: np.ndarray, near: np.ndarray, area: np.ndarray) -> dic
             "small": small, "per_category": ap}
 
 
+def goal_categories(base: Path) -> list[str] | None:
+    """The categories that are goals of the demo's test episodes (their names only: no navigation
+    scene is read), or None without an episodes file."""
+    from akgvp.envs.episodes import load_episodes
+
+    path = base / "episodes" / "test.json"
+    return sorted({ep.target for ep in load_episodes(path)}) if path.is_file() else None
+
+
 def run_variant(name: str, data_root: str | None, steps_scale: float, batch: int | None, threads: int) -> dict:
     from akgvp.paths import world_paths
+    from akgvp.pretrain.cli import default_weights
     from akgvp.pretrain.corpus import (
         DETECTOR_SCENES_PER_TYPE,
         build_corpus,
@@ -94,14 +112,15 @@ def run_variant(name: str, data_root: str | None, steps_scale: float, batch: int
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        model, info = fit_detector(corpus, spec, cfg, Path(tmp) / "variant.pt", desc=name, progress=False, train_idx=tr)
+        model, info = fit_detector(corpus, spec, cfg, Path(tmp) / "variant.pt", desc=name, progress=False, train_idx=tr,
+                                   init_weights=default_weights(base, "imagenet", "tiny"))
         secs = info["result"].seconds
         total = time.perf_counter() - t0
     scores = held_out_scores(model.confidences(corpus.frames[va]), corpus.near[va], corpus.area[va])
     return {"variant": name, "spec": spec.model_dump(mode="json"), "steps": cfg.steps, "batch": cfg.batch, "lr": cfg.lr,
             "corpus": corpus.name, "train_frames": int(len(tr)), "held_out_frames": int(len(va)), "held_out_ap": round(scores["ap"], 4),
             "held_out_small_ap": None if scores["small_ap"] is None else round(scores["small_ap"], 4),
-            "small_categories": scores["small"], "per_category": {k: round(x, 4) for k, x in scores["per_category"].items()},
+            "small_categories": scores["small"], "goal_categories": goal_categories(base), "per_category": {k: round(x, 4) for k, x in scores["per_category"].items()},
             "train_s": round(secs, 1), "total_s": round(total, 1), "images_per_s": round(cfg.steps * cfg.batch / secs, 1),
             "train_loss_last10": float(np.mean(info["result"].losses[-10:])), "threads": threads, "cpu": cpu_model(),
             "load_before_after": [load0, os.getloadavg()[0]]}
@@ -109,22 +128,27 @@ def run_variant(name: str, data_root: str | None, steps_scale: float, batch: int
 
 def table(rows: list[dict]) -> str:
     """The Markdown table of result lines."""
-    out = ["| variant | px | stem | head | loss | sampling | training frames | steps x batch | lr | held-out AP | small AP | worst 3 | train s | img/s | load |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["| variant | px | stem | head | init | loss | sampling | training frames | steps x batch | lr | held-out AP | small AP "
+           "| goals < 0.3 | worst 3 | train s | img/s | load |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         s = r["spec"]
         worst = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["per_category"].items(), key=lambda kv: kv[1])[:3])
         small = "–" if r["held_out_small_ap"] is None else f"{r['held_out_small_ap']:.3f}"
         head = s["head"] + ("" if s["head"] == "pool" else f"{''.join(map(str, s['levels']))}")
-        out.append(f"| {r['variant']} | {s['input_size']} | {s['stem']} | {head} | {s['loss']} | {s['sampling']} | "
-                   f"{r.get('train_frames', '–')} | {r['steps']} x {r['batch']} | {r['lr']:g} | {r['held_out_ap']:.3f} | {small} | {worst} | {r['train_s']:.0f} | "
+        goals = r.get("goal_categories")
+        weak = "–" if goals is None else ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["per_category"].items()) if k in goals and v < 0.3) or "none"
+        unscored = [] if goals is None else [k for k in goals if k not in r["per_category"]]  # < 5 held-out positives
+        weak += f" (no AP: {', '.join(unscored)})" if unscored else ""
+        out.append(f"| {r['variant']} | {s['input_size']} | {s['stem']} | {head} | {s.get('init', 'random')} | {s['loss']} | {s['sampling']} | "
+                   f"{r.get('train_frames', '–')} | {r['steps']} x {r['batch']} | {r['lr']:g} | {r['held_out_ap']:.3f} | {small} | {weak} | {worst} | "
+                   f"{r['train_s']:.0f} | "
                    f"{r['images_per_s']:.0f} | {r['load_before_after'][0]:.1f}-{r['load_before_after'][1]:.1f} |")
     return "\n".join(out)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variants", nargs="+", default=["today", "fpn-patch-128"], help="names from --list")
+    ap.add_argument("--variants", nargs="+", default=["fpn-64-rfs-imagenet", "fpn-64-rfs"], help="names from --list")
     ap.add_argument("--data-root", default=None, help="data root with the demo world's corpus (default $AKGVP_DATA or ./data)")
     ap.add_argument("--steps-scale", type=float, default=1.0, help="multiply every variant's steps (a quick look: 0.25)")
     ap.add_argument("--batch", type=int, default=None, help="frames per step for every variant (default: each variant's)")
@@ -140,7 +164,11 @@ def main() -> None:
             print(f"{k}: {DetectorSpec.model_validate(v['spec']).describe()}; {v['steps']} steps x {v['batch']}, lr {v['lr']:g}{scenes}")
         return
     if a.reprint:
-        print(table([json.loads(line) for line in Path(a.reprint).read_text().splitlines() if line.strip()]))
+        from akgvp.paths import world_paths
+
+        goals = goal_categories(world_paths("synthetic", "demo", a.data_root).base)  # for lines written without them
+        rows = [json.loads(line) for line in Path(a.reprint).read_text().splitlines() if line.strip()]
+        print(table([{"goal_categories": goals, **r} for r in rows]))
         return
     unknown = [v for v in a.variants if v not in VARIANTS]
     if unknown:
