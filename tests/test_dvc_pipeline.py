@@ -74,3 +74,37 @@ def test_report_stages_read_what_the_family_stages_write():
     deps = {_fill(d, params) for d in stages["paper-claims"]["deps"] if d.startswith("reports/")}
     assert deps and deps <= tables, deps - tables
     assert {f"reports/{params['profile']}/claims.{x}" for x in ("md", "json")} == set(_outs(stages["paper-claims"], params))
+
+
+def test_detections_stage_feeds_every_reader_of_the_learned_detector():
+    """The cached confidences (stage detections) are the folder LearnedDetector reads in a run,
+    and every stage that reads them depends on it; the detector's frame side reaches the corpus
+    and the detector's pre-training from one param."""
+    from akgvp.rl.context import run_paths
+
+    params, stages = _params_and_stages()
+    cfg = RunConfig.model_validate({"world": params["world"], "profile": params["profile"], "detector": "learned", "data_root": "data"})
+    cache = str(run_paths(cfg).base / "detections")  # learned_detector's cache_root
+    assert _outs(stages["detections"], params) == [cache]
+    for name in ("graph-clip-learned", "graph-imagenet-learned", "perception"):
+        assert cache in {_fill(d, params) for d in stages[name]["deps"]}, name
+    assert cache in {_fill(d, params) for d in stages["family"]["do"]["deps"]}
+    assert isinstance(params["detector_size"], int)
+    assert "--detector-size ${detector_size}" in stages["corpus"]["cmd"] and "detector_size" in stages["corpus"]["params"]
+    det = stages["pretrain-detector"]
+    assert "--size ${detector_size}" in det["cmd"] and "detector_size" in det["params"]
+    assert Path(_outs(det, params)[0]) == run_paths(cfg).base / "pretrained" / "detector.pt"  # the file learned runs read
+
+
+def test_the_detector_pretraining_follows_the_encoder_its_trunk_starts_from():
+    """The demo's detector starts from the in-world ImageNet encoder: its stage depends on that
+    file (so DVC runs pretrain@imagenet first and retrains the detector when it changes)."""
+    from akgvp.paths import world_paths
+    from akgvp.pretrain.cli import default_weights, detector_spec
+
+    params, stages = _params_and_stages()
+    assert detector_spec(params["profile"]).init == "imagenet"
+    imagenet = str(default_weights(world_paths(params["world"], params["profile"], "data").base, "imagenet", params["encoder_scale"]))
+    made = {o for k, item in stages["pretrain"]["foreach"].items()
+            for o in _outs(stages["pretrain"]["do"], {**params, "key": k, "item.file": item["file"]})}
+    assert imagenet in made and imagenet in {_fill(d, params) for d in stages["pretrain-detector"]["deps"]}
