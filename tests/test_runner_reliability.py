@@ -52,14 +52,18 @@ def test_an_interrupted_run_ends_killed_with_its_parent_and_resumes(setup, tmp_p
     tag gone."""
     jobs, uri, runs_root = setup
     gate = tmp_path / "gate"
-    proc = _runner(tmp_path, uri, runs_root, {"FAKE_GATE": str(gate)})
+    proc = _runner(tmp_path, uri, runs_root, {"FAKE_GATE": str(gate), "PYTHONFAULTHANDLER": "1"})
     at_gate = lambda: bool(list(runs_root.glob("*/*/*/at-gate")))  # noqa: E731
     assert wait_for(at_gate, 120), proc.communicate(timeout=30)[1][-2000:]
     if how == "ctrl-c":
         os.killpg(proc.pid, signal.SIGINT)
     else:
         proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
+    try:
+        _, err = proc.communicate(timeout=300)
+    except subprocess.TimeoutExpired:  # say where it waits: faulthandler dumps every thread on SIGABRT
+        os.kill(proc.pid, signal.SIGABRT)
+        raise AssertionError("the runner did not exit after the signal; its threads:\n" + proc.communicate(timeout=30)[1][-6000:]) from None
     assert proc.returncode == 128 + (signal.SIGINT if how == "ctrl-c" else signal.SIGTERM), err[-2000:]
     runs, parents = all_runs(uri), all_runs(uri, parents=True)
     why = f"interrupted ({'SIGINT' if how == 'ctrl-c' else 'SIGTERM'})"  # a bare Ctrl-C's message is empty

@@ -232,8 +232,10 @@ def test_cli_errors_are_one_line_and_exit_2(tmp_path, capsys):
     (run / "config.json").write_text('{"navigator": {"name": "hoz"}, "seed": "x"}')
     assert main(["viz", str(run), "--episodes", "0"]) == 2
     assert "seed" in capsys.readouterr().err
-    assert main(["viz", str(run), "--episodes", "-1"]) == 2
-    assert main(["viz", str(run), "--episodes", "1", "--jpeg-quality", "0"]) == 2
+    for bad in (["--episodes", "-1"], ["--episodes", "1", "--jpeg-quality", "0"]):  # refused by the parser: usage errors
+        with pytest.raises(SystemExit) as usage:
+            main(["viz", str(run), *bad])
+        assert usage.value.code == 2 and "expected an integer greater than or equal to" in capsys.readouterr().err
 
 
 def test_run_folder_resolves_to_best_checkpoint_and_config(tmp_path):
