@@ -37,17 +37,21 @@ for o in out:
 """
 
 
+def _as_a_foreground_job() -> None:
+    """SIGINT back to its default in the runner, as a terminal's foreground job has it: a shell
+    without job control (CI, ``cmd &`` in a script) starts the suite with SIGINT ignored, every
+    child inherits that, and Python then keeps ignoring Ctrl-C."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _runner(tmp_path: Path, uri: str, runs_root: Path, env: dict) -> subprocess.Popen:
     script = RUNNER.format(here=str(HERE), spec=str(tmp_path / "spec.yaml"), runs=str(runs_root), uri=uri)
     return subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env={**os.environ, **env}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=_as_a_foreground_job)
 
 
 @pytest.mark.slow
-# Ctrl-C to the whole process group is left out: in the full suite the runner sometimes misses
-# it (it exits 0 after its worker's run ends KILLED, or waits on), a race between the worker's
-# and the runner's handlers that is still open; SIGTERM to the runner is the path tested here.
-@pytest.mark.parametrize("how", ["sigterm"])
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
 def test_an_interrupted_run_ends_killed_with_its_parent_and_resumes(setup, tmp_path, how):  # noqa: F811
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) or SIGTERM (to the
     runner only, as ``kill`` does): no run is left RUNNING, the seed run is KILLED saying why, its
@@ -196,3 +200,18 @@ def test_an_untracked_copy_inside_another_repository_records_no_commit(tmp_path,
     assert identity.git_commit(copy.parent) == "unknown"
     monkeypatch.undo()
     assert len(identity.git_commit().split("+")[0]) == 40  # this checkout still names its HEAD
+
+
+def test_a_local_worker_leaves_ctrl_c_to_the_runner():
+    """A local worker ignores SIGINT (the runner ends it and marks its run), so Ctrl-C to the
+    process group is acted on once, by the runner, not raced by each worker."""
+    from akgvp.harness.executors import LocalExecutor
+
+    out = []
+    ex = LocalExecutor(signal.getsignal, 1)  # the worker reports its own SIGINT disposition
+    try:
+        ex.start("k", signal.SIGINT)
+        assert wait_for(lambda: bool(out.extend(ex.poll()) or out), 120)
+    finally:
+        ex.close()
+    assert out[0].error is None and out[0].result == signal.SIG_IGN

@@ -61,7 +61,13 @@ def die_with_parent() -> None:
 
 def _serve(fn: Callable, conn) -> None:
     """A local worker's loop: run each item the runner sends (``None``: stop) and send back
-    ``("ok", result)`` or ``("error", exception)``."""
+    ``("ok", result)`` or ``("error", exception)``.
+
+    The worker ignores SIGINT: Ctrl-C at a terminal reaches the whole process group, and the
+    runner alone decides what it means (it ends its workers and marks their runs KILLED); a
+    worker that acted on it too would race the runner, ending and reporting its run before the
+    runner had seen the interrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent()
     while (item := conn.recv()) is not None:
         try:

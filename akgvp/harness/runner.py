@@ -129,7 +129,7 @@ def execute(item: WorkItem) -> dict[str, float]:
     try:
         tracker.start(item.job)
         metrics = run_one(item.job.cfg, item.run_dir, tracker, item.backend)
-    except KeyboardInterrupt as e:  # Ctrl-C reaches the workers too: the run is KILLED, and resumes
+    except KeyboardInterrupt as e:  # Ctrl-C to the inline executor (in the runner's process): KILLED, resumable
         _end(tracker, "KILLED", f"interrupted ({str(e) or 'SIGINT'}): rerun the same command to resume")
         raise
     except BaseException as e:
@@ -304,7 +304,11 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
              backend: Backend | None = None, show_progress: bool = True) -> list[Outcome]:
     """Run every job not yet FINISHED in MLflow; ``executor`` is ``local`` (one process per run,
     ``parallel`` at once), ``ray`` (the cluster at ``address``) or ``inline``. Ctrl-C or SIGTERM
-    ends the runs in progress KILLED (resumed by the next invocation) and writes the parents.
+    ends the runs in progress KILLED (resumed by the next invocation) and writes the parents:
+    the runner ends its workers (they ignore SIGINT, so Ctrl-C to the process group is handled
+    once, here), then marks their runs. A runner started with SIGINT ignored (a background job of
+    a shell without job control; Python then keeps it ignored) ignores Ctrl-C, as POSIX expects:
+    stop it with SIGTERM.
 
     Each job is claimed (:mod:`akgvp.harness.leases`) right before it starts, so any number of
     runners on one store run each digest once."""
