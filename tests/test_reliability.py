@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 import signal
 import subprocess
 import sys
@@ -83,10 +84,55 @@ sys.exit(1 if any(o.status == "failed" for o in out) else 0)
 """
 
 
+def _failure(stderr: str) -> str:
+    """What a failed runner said: the lines of its traceback that name a file or an exception
+    (a database error's SQL and parameters can fill any tail), then its last lines."""
+    lines = stderr.splitlines()
+    named = [ln for ln in lines if ln.lstrip().startswith("File ") or re.match(r"^[\w.]+(Error|Exception)\b", ln)]
+    return "\n".join(named[-40:] + ["..."] + [ln[:300] for ln in lines[-5:]])
+
+
 def _runner(tmp_path: Path, uri: str, runs_root: Path, parallel: int, sleep: str) -> subprocess.Popen:
     script = RUNNER.format(here=str(HERE), spec=str(tmp_path / "spec.yaml"), runs=str(runs_root), uri=uri, parallel=parallel)
     return subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env={**os.environ, "FAKE_SLEEP": sleep},
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def test_a_write_that_loses_a_race_for_a_row_is_retried_and_nothing_else_is(monkeypatch):
+    """MLflow's SQL store reads, then inserts: of two processes writing one row at once the second
+    fails on the UNIQUE constraint, and the same call succeeds once the first has committed. Any
+    other error is raised at once; reads are the client's own."""
+    from mlflow.exceptions import MlflowException
+
+    from akgvp.harness import tracking
+
+    monkeypatch.setattr("time.sleep", lambda s: None)
+    calls = []
+
+    def set_tag(run_id, key, value):
+        calls.append(key)
+        if len(calls) == 1:
+            raise MlflowException("(sqlite3.IntegrityError) UNIQUE constraint failed: tags.key, tags.run_uuid")
+        return "ok"
+
+    def broken(*a):
+        calls.append("broken")
+        raise MlflowException("(sqlite3.OperationalError) no such table: runs")
+
+    class Client:
+        def get_run(self, run_id):
+            calls.append("read")
+            raise MlflowException("UNIQUE constraint failed (a read is never retried)")
+
+    client = tracking.SharedStoreClient(Client())
+    client._client.set_tag, client._client.set_terminated = set_tag, broken
+    assert client.set_tag("r", "mlflow.parentRunId", "p") == "ok" and calls == ["mlflow.parentRunId"] * 2
+    calls.clear()
+    with pytest.raises(MlflowException, match="no such table"):
+        client.set_terminated("r", "FINISHED")
+    with pytest.raises(MlflowException):
+        client.get_run("r")
+    assert calls == ["broken", "read"]
 
 
 @pytest.mark.slow
@@ -96,7 +142,7 @@ def test_two_runners_on_one_spec_and_a_new_db_finish_each_digest_exactly_once(tm
     uri, runs_root = f"sqlite:///{tmp_path / 'new.db'}", tmp_path / "runs"  # a brand-new db: both migrate it
     procs = [_runner(tmp_path, uri, runs_root, 1, "0.3") for _ in range(2)]
     outs = [p.communicate(timeout=240) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    assert [p.returncode for p in procs] == [0, 0], [_failure(o[1]) for o in outs]
     runs = all_runs(uri)
     assert sorted(r.data.tags["akgvp.digest"] for r in runs) == sorted(identify(j).digest for j in jobs)  # one per digest
     assert {r.info.status for r in runs} == {"FINISHED"}

@@ -348,24 +348,10 @@ def run_datasets(cfg: RunConfig) -> list:
     return out
 
 
-def log_run_inputs(client, run_id: str, cfg: RunConfig, attempts: int = 5) -> None:
-    """Log the run's datasets (a rerun logs the same name/digest again; MLflow keeps one).
-
-    Two runs starting together on a new database both insert the same dataset rows and the
-    second fails on the ``datasets`` UNIQUE constraint (seen with ``--jobs 2``); once the first
-    has committed, the same call finds the rows and only links them, so it is retried."""
-    import time
-
-    from mlflow.exceptions import MlflowException
-
+def log_run_inputs(client, run_id: str, cfg: RunConfig) -> None:
+    """Log the run's datasets (a rerun logs the same name/digest again; MLflow keeps one). Two runs
+    starting together on a new database both insert the same dataset rows: ``client`` is the
+    harness's :class:`~akgvp.harness.tracking.SharedStoreClient`, which retries the loser."""
     datasets = run_datasets(cfg)
-    for attempt in range(attempts):
-        if not datasets:
-            return
-        try:
-            client.log_inputs(run_id, datasets=datasets)
-            return
-        except MlflowException as e:
-            if "UNIQUE constraint failed" not in str(e) or attempt == attempts - 1:
-                raise
-            time.sleep(0.2 * (attempt + 1))
+    if datasets:
+        client.log_inputs(run_id, datasets=datasets)

@@ -11,6 +11,7 @@ params and inputs say is :mod:`akgvp.harness.identity`'s.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -118,6 +119,49 @@ def serialized_init(uri: str, init):
             return init()
     return init()
 
+#: The MlflowClient methods with which the harness writes rows that another process may write too
+#: (a new run or experiment is its own row; a lost ``create_experiment`` is caught where it is called).
+WRITES = frozenset({"update_run", "set_terminated", "set_tag", "delete_tag", "log_batch", "log_inputs", "set_experiment_tag"})
+
+
+def retry_lost_race(call, *args, attempts: int = 5, **kwargs):
+    """``call(*args, **kwargs)``, again (up to ``attempts`` times, 0.2 s, 0.4 s, ... apart) while it
+    loses a race for a row: MLflow's SQL store reads, then inserts (``session.merge``, the dataset
+    rows of ``log_inputs``), so two processes writing the same row at once — two runners nesting
+    one seed under its parent, two runs logging one dataset into a new database — both insert, and
+    the second fails on the UNIQUE constraint. Once the first has committed, the same call finds
+    the row and updates it; any other error is raised at once."""
+    import time
+
+    from mlflow.exceptions import MlflowException
+
+    for attempt in range(attempts):
+        try:
+            return call(*args, **kwargs)
+        except MlflowException as e:
+            if "UNIQUE constraint failed" not in str(e) or attempt == attempts - 1:
+                raise
+            time.sleep(0.2 * (attempt + 1))
+
+
+class SharedStoreClient:
+    """An ``MlflowClient`` for a store other processes write at the same time: its writes
+    (:data:`WRITES`) go through :func:`retry_lost_race`; everything else is the client's."""
+
+    def __init__(self, client):
+        self._client = client
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._client, name)
+        return functools.partial(retry_lost_race, attr) if name in WRITES else attr
+
+
+def shared_client(uri: str) -> SharedStoreClient:
+    from mlflow.tracking import MlflowClient
+
+    return SharedStoreClient(MlflowClient(uri))
+
+
 @dataclass
 class RunTracker:
     """Logging into one MLflow run, by id (safe from any process)."""
@@ -126,10 +170,8 @@ class RunTracker:
     run_id: str
 
     @property
-    def client(self):
-        from mlflow.tracking import MlflowClient
-
-        return MlflowClient(self.uri)
+    def client(self) -> SharedStoreClient:
+        return shared_client(self.uri)
 
     def log_metrics(self, metrics: dict[str, float], step: int = 0) -> None:
         import time
@@ -166,11 +208,10 @@ class Tracking:
 
     def __init__(self, uri: str | None = None):
         from mlflow.exceptions import MlflowException
-        from mlflow.tracking import MlflowClient
 
         self.uri = default_tracking_uri(uri)
         try:
-            self.client = serialized_init(self.uri, lambda: MlflowClient(self.uri))  # migrates a new db
+            self.client = serialized_init(self.uri, lambda: shared_client(self.uri))  # migrates a new db
         except MlflowException as e:  # an unknown scheme, an unreachable database
             from ..errors import InputError
 
