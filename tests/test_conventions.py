@@ -451,12 +451,15 @@ def test_subgoal_marker_is_shown_when_its_zone_has_no_cell_in_the_scene():
 
 
 def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(monkeypatch):
-    """Two runs on a new database insert the same dataset rows; the loser retries and links them."""
+    """Two runs on a new database insert the same dataset rows; the loser retries (through the
+    harness's client for a shared store) and links them."""
     from mlflow.exceptions import MlflowException
 
     from akgvp.harness import identity
+    from akgvp.harness.tracking import SharedStoreClient
 
     monkeypatch.setattr(identity, "run_datasets", lambda cfg: ["ds"])
+    monkeypatch.setattr("time.sleep", lambda s: None)
 
     class Client:
         calls = 0
@@ -466,7 +469,7 @@ def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(m
             if Client.calls == 1:
                 raise MlflowException("(sqlite3.IntegrityError) UNIQUE constraint failed: datasets.experiment_id")
 
-    identity.log_run_inputs(Client(), "r", None)
+    identity.log_run_inputs(SharedStoreClient(Client()), "r", None)
     assert Client.calls == 2
 
     class Broken:
@@ -474,4 +477,4 @@ def test_dataset_logging_retries_the_unique_race_of_two_runs_starting_together(m
             raise MlflowException("no such table: datasets")
 
     with pytest.raises(MlflowException, match="no such table"):
-        identity.log_run_inputs(Broken(), "r", None)
+        identity.log_run_inputs(SharedStoreClient(Broken()), "r", None)
