@@ -135,6 +135,41 @@ def test_a_write_that_loses_a_race_for_a_row_is_retried_and_nothing_else_is(monk
     assert calls == ["broken", "read"]
 
 
+def test_two_runners_ending_one_row_together_make_one_parent(tmp_path: Path):
+    """The parent is searched and, if missing, created under the store's lock: two runners that
+    end one row at the same moment both search before either creates, without it."""
+    import threading
+    from types import SimpleNamespace
+
+    from akgvp.harness.parents import parent_run
+
+    made, barrier = [], threading.Barrier(2)
+
+    class Client:
+        def search_runs(self, exps, filter_string, max_results):
+            found = list(made)
+            time.sleep(0.3)  # the window in which the other runner searches too
+            return found
+
+        def create_run(self, exp, run_name, tags):
+            made.append(SimpleNamespace(info=SimpleNamespace(run_id=f"parent-{len(made)}")))
+            return made[-1]
+
+    tracking = SimpleNamespace(uri=f"sqlite:///{tmp_path / 'mlflow.db'}", client=Client(), experiment_id=lambda family: "1")
+    ids = []
+
+    def end_row():
+        barrier.wait()
+        ids.append(parent_run(tracking, "main", "Table I | Random", "key", {}))
+
+    threads = [threading.Thread(target=end_row) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(made) == 1 and ids == ["parent-0", "parent-0"]
+
+
 @pytest.mark.slow
 def test_two_runners_on_one_spec_and_a_new_db_finish_each_digest_exactly_once(tmp_path: Path):
     (tmp_path / "spec.yaml").write_text(SPEC)
@@ -150,6 +185,8 @@ def test_two_runners_on_one_spec_and_a_new_db_finish_each_digest_exactly_once(tm
     assert len(starts) == len(jobs) and all(s.endswith(" start 0") for s in starts)  # each trained once
     trained = [line for o, _ in outs for line in o.splitlines() if " finished" in line]
     assert len(trained) == len(jobs)  # split between the runners, none twice
+    parents = [r.info.run_name for r in all_runs(uri, parents=True)]
+    assert sorted(parents) == sorted(set(parents)) and parents, parents  # one parent per row, not one per runner
 
 
 @pytest.mark.slow

@@ -18,6 +18,7 @@ from pathlib import Path
 from ..spec import RunJob
 from .identity import TAG, source_tags
 from .metrics import METRICS, final_metric, mean_std, metric_prefix
+from .tracking import store_lock
 
 PARENT_TAG = "mlflow.parentRunId"
 
@@ -36,13 +37,16 @@ def group_jobs(jobs: list[RunJob]) -> dict[tuple[str, str], list[RunJob]]:
 
 
 def parent_run(tracking, family: str, name: str, key: str, tags: dict[str, str]) -> str:
-    """Run id of the parent whose ``akgvp.parent_key`` is ``key`` (created if none)."""
+    """Run id of the parent whose ``akgvp.parent_key`` is ``key`` (created if none). Search and
+    create hold the store's ``parents`` lock: two runners ending one family together would
+    otherwise both find none and create two."""
     exp = tracking.experiment_id(family)
-    found = tracking.client.search_runs([exp], filter_string=f"tags.`{TAG}parent_key` = '{key}'", max_results=1)
-    if found:
-        return found[0].info.run_id
-    run = tracking.client.create_run(exp, run_name=name, tags={TAG + "parent_key": key, TAG + "role": "parent", **tags})
-    return run.info.run_id
+    with store_lock(tracking.uri, "parents"):
+        found = tracking.client.search_runs([exp], filter_string=f"tags.`{TAG}parent_key` = '{key}'", max_results=1)
+        if found:
+            return found[0].info.run_id
+        run = tracking.client.create_run(exp, run_name=name, tags={TAG + "parent_key": key, TAG + "role": "parent", **tags})
+        return run.info.run_id
 
 
 def variant_parents(tracking, jobs: list[RunJob]) -> dict[tuple[str, str], str]:

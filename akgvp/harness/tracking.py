@@ -109,15 +109,24 @@ def file_lock(path: str | Path) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+@contextlib.contextmanager
+def store_lock(uri: str, what: str) -> Iterator[None]:
+    """Hold ``<db>.<what>.lock`` beside an sqlite database for the ``with`` block, so processes
+    sharing the store do one thing at a time (no lock for other stores: a server orders its writes)."""
+    if uri.startswith("sqlite:///"):
+        db = Path(uri.removeprefix("sqlite:///"))
+        with file_lock(db.with_name(f"{db.name}.{what}.lock")):
+            yield
+    else:
+        yield
+
+
 def serialized_init(uri: str, init):
     """``init()`` (the first touch of an MLflow store, which runs its schema migrations)
     under a lock file beside an sqlite database, so two processes never migrate one new
     database at once (``sqlite3.OperationalError: duplicate column name``)."""
-    if uri.startswith("sqlite:///"):
-        db = Path(uri.removeprefix("sqlite:///"))
-        with file_lock(db.with_name(db.name + ".init.lock")):
-            return init()
-    return init()
+    with store_lock(uri, "init"):
+        return init()
 
 #: The MlflowClient methods with which the harness writes rows that another process may write too
 #: (a new run or experiment is its own row; a lost ``create_experiment`` is caught where it is called).
