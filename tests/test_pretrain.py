@@ -548,3 +548,29 @@ def test_a_detector_file_without_a_spec_reads_the_stored_frames(tmp_path, tiny_w
     assert (det.spec.frames, det.spec.head, det.input_size) == ("stored", "pool", DET_SIZE)
     scene = World.open(world_paths("synthetic", "tiny", tiny_world_root).scenes, ["FloorPlan222"]).scenes[0]
     np.testing.assert_allclose(det.compute(scene), net.confidences(np.asarray(scene.frames)), atol=1e-6)
+
+
+def test_pretraining_threads_are_a_rule_not_a_timing_and_a_resume_keeps_its_count(tmp_path, monkeypatch):
+    """The thread count changes the float sums of the backward, so it is ``--threads``, else the
+    count a resumed run started with, else every core — never what a start-up timing found
+    faster under the load of that moment. The resume state and the result record it."""
+    import os
+
+    from akgvp.pretrain import loop
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 3)
+    cfg = LoopConfig(steps=4, batch=1, save_every=2)
+    assert loop.training_threads(cfg) == 3
+    assert loop.training_threads(cfg, {"threads": 1}) == 1
+    assert loop.training_threads(dataclasses.replace(cfg, threads=2), {"threads": 1}) == 2
+
+    model, x, before = torch.nn.Linear(4, 1), torch.ones(2, 4), torch.get_num_threads()
+    try:
+        res = loop.run(tmp_path / "w.pt", model, cfg, lambda step: (model(x) ** 2).mean(), "test", progress=False)
+        assert res.threads == 3 and torch.load(str(tmp_path / "w.pt") + ".resume", weights_only=True)["threads"] == 3
+
+        state = torch.load(str(tmp_path / "w.pt") + ".resume", weights_only=True)
+        torch.save({**state, "threads": 1}, str(tmp_path / "w.pt") + ".resume")  # started elsewhere with one thread
+        assert loop.run(tmp_path / "w.pt", model, cfg, lambda step: (model(x) ** 2).mean(), "test", progress=False).threads == 1
+    finally:
+        torch.set_num_threads(before)

@@ -60,7 +60,7 @@ def register(sub) -> None:
         q.add_argument("--lr", type=arg(PositiveFloat), default=LR[kind], help=f"AdamW learning rate (default {LR[kind]:g})")
         q.add_argument("--seed", type=arg(Seed), default=0, help="batch-order seed")
         q.add_argument("--out", default=None, help=f"weights file (default <data>/<world>/<profile>/pretrained/{WEIGHT_NAMES[kind]}[-tiny].pt)")
-        q.add_argument("--threads", type=arg(Positive), default=None, help="torch threads (default: a start-up probe of 1 vs all cores)")
+        q.add_argument("--threads", type=arg(Positive), default=None, help="torch threads (default: every core; a resumed run keeps its own)")
         q.add_argument("--device", default="auto", help="auto (cuda if present, else cpu) | cpu | cuda[:N]")
         if kind == "detector":
             q.add_argument("--size", type=arg(Positive), default=None,

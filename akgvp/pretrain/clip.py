@@ -105,7 +105,7 @@ def train_clip(corpus, out, scale: str, cfg, progress: bool = True) -> dict:
             "batch": cfg.batch, "lr": cfg.lr, "seed": cfg.seed, "loss": "open_clip.loss.ClipLoss",
             "templates": list(TEMPLATES), "eval_loss_before": before, "eval_loss_after": after,
             "train_loss_first": res.losses[0] if res.losses else None, "train_loss_last": res.losses[-1] if res.losses else None,
-            "seconds": res.seconds, "resumed_at": res.resumed_at}
+            "seconds": res.seconds, "resumed_at": res.resumed_at, "threads": res.threads}
     meta["stamp"] = save_weights(out, job.model.state_dict(), meta)
     loop.clear_resume(out)
     return meta

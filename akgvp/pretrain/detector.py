@@ -226,7 +226,7 @@ def train_detector(corpus, out, scale: str, cfg, spec: DetectorSpec | None = Non
             "loss": f"{spec.loss} (near + in_view)", "thresholds": [float(t) for t in info["thresholds"]],
             "threshold_rule": "max F1 on the corpus's held-out scenes",
             "eval_loss_before": info["eval_loss_before"], "eval_loss_after": info["eval_loss_after"], "seconds": res.seconds,
-            "resumed_at": res.resumed_at, "train_loss_first": res.losses[0] if res.losses else None,
+            "resumed_at": res.resumed_at, "threads": res.threads, "train_loss_first": res.losses[0] if res.losses else None,
             "train_loss_last": res.losses[-1] if res.losses else None}
     meta["stamp"] = save_weights(out, model.state_dict(), meta)
     loop.clear_resume(out)

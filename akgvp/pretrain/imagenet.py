@@ -50,7 +50,7 @@ def train_imagenet(corpus, out, scale: str, cfg, progress: bool = True) -> dict:
     after = eval_loss()
     meta = {"kind": "imagenet", "scale": scale, "corpus": corpus.name, "steps": cfg.steps, "batch": cfg.batch,
             "lr": cfg.lr, "seed": cfg.seed, "loss": "BCEWithLogits, multi-label in_view (22)",
-            "eval_loss_before": before, "eval_loss_after": after, "seconds": res.seconds, "resumed_at": res.resumed_at,
+            "eval_loss_before": before, "eval_loss_after": after, "seconds": res.seconds, "resumed_at": res.resumed_at, "threads": res.threads,
             "train_loss_first": res.losses[0] if res.losses else None, "train_loss_last": res.losses[-1] if res.losses else None}
     meta["stamp"] = save_weights(out, net.state_dict(), meta, extra={"head_state_dict": head.state_dict()})
     loop.clear_resume(out)

@@ -28,8 +28,9 @@ class LoopConfig:
     warmup: int = 10
     seed: int = 0
     save_every: int = 50
-    #: torch threads; None = a start-up probe of 1 thread vs all cores (on a loaded 2-core machine
-    #: one thread can be several times faster than two).
+    #: torch threads; None = every core of the machine. Never a timing at start-up: the count
+    #: changes the float sums of the convolutions' backward, so a count chosen by the load of the
+    #: moment would make the weights depend on it (a resumed run keeps the count it started with).
     threads: int | None = None
 
 
@@ -38,6 +39,8 @@ class LoopResult:
     losses: list[float] = field(default_factory=list)
     seconds: float = 0.0
     resumed_at: int = 0
+    #: torch threads it trained with (:func:`training_threads`)
+    threads: int = 1
 
 
 #: Step key of the fixed held-out batch (no training step draws it).
@@ -80,21 +83,11 @@ def batch_indices(pool: np.ndarray, cfg: LoopConfig, step: int, weights: np.ndar
     return pool[rng.choice(len(pool), size=min(cfg.batch, len(pool)), replace=False, p=p)]
 
 
-def choose_threads(model: nn.Module, loss_fn: Callable[[int], Tensor], cfg: LoopConfig) -> tuple[int, dict]:
-    """``cfg.threads``, else the faster of 1 thread and all cores on one timed forward+backward each."""
+def training_threads(cfg: LoopConfig, state: dict | None = None) -> int:
+    """``cfg.threads``, else the count the resumed ``state`` was trained with, else every core."""
     import os
 
-    if cfg.threads:
-        return cfg.threads, {}
-    counts = sorted({1, os.cpu_count() or 1})
-    times = {}
-    for n in counts:
-        torch.set_num_threads(n)
-        t0 = time.perf_counter()
-        loss_fn(0).backward()
-        times[n] = time.perf_counter() - t0
-        model.zero_grad(set_to_none=True)
-    return min(times, key=times.get), {f"{n} threads": f"{t:.2f} s/step" for n, t in times.items()}
+    return cfg.threads or (state or {}).get("threads") or os.cpu_count() or 1
 
 
 def run(path: Path, model: nn.Module, cfg: LoopConfig, loss_fn: Callable[[int], Tensor], desc: str,
@@ -115,10 +108,8 @@ def run(path: Path, model: nn.Module, cfg: LoopConfig, loss_fn: Callable[[int], 
         res.losses = list(state["losses"])
         res.resumed_at = len(res.losses)
     model.train()
-    threads, probe = choose_threads(model, loss_fn, cfg) if res.resumed_at < cfg.steps else (1, {})
-    torch.set_num_threads(threads)
-    if progress and probe:
-        print(f"{desc}: {threads} torch thread(s) (probe: {probe})")
+    res.threads = training_threads(cfg, state if res.resumed_at else None)
+    torch.set_num_threads(res.threads)
     t0 = time.perf_counter()
     bar = step_bar(cfg.steps, res.resumed_at, desc) if progress else None
     for step in range(res.resumed_at, cfg.steps):
@@ -134,7 +125,7 @@ def run(path: Path, model: nn.Module, cfg: LoopConfig, loss_fn: Callable[[int], 
             bar.set_postfix(loss=f"{res.losses[-1]:.3f}")
         if (step + 1) % cfg.save_every == 0 and step + 1 < cfg.steps:
             save_resume(path, {"model": model.state_dict(), "optimizer": opt.state_dict(), "losses": res.losses,
-                               "steps": cfg.steps})
+                               "steps": cfg.steps, "threads": res.threads})
     res.seconds = time.perf_counter() - t0
     if bar is not None:
         bar.close()
