@@ -128,6 +128,7 @@ def serialized_init(uri: str, init):
     with store_lock(uri, "init"):
         return init()
 
+
 #: The MlflowClient methods with which the harness writes rows that another process may write too
 #: (a new run or experiment is its own row; a lost ``create_experiment`` is caught where it is called).
 WRITES = frozenset({"update_run", "set_terminated", "set_tag", "delete_tag", "log_batch", "log_inputs", "set_experiment_tag"})
@@ -166,6 +167,7 @@ class SharedStoreClient:
 
 
 def shared_client(uri: str) -> SharedStoreClient:
+    """The harness's client of the store at ``uri``."""
     from mlflow.tracking import MlflowClient
 
     return SharedStoreClient(MlflowClient(uri))
