@@ -582,3 +582,31 @@ def test_local_workers_take_the_next_run_and_a_failed_run_gets_a_fresh_one():
         ex.close()
     assert got[0].result == got[1].result != got[3].result  # reused; replaced after the failure
     assert isinstance(got[2].error, ValueError) and "told to fail" in str(got[2].error)
+
+
+def _imported(name):
+    import sys
+
+    return name in sys.modules
+
+
+def test_a_prestarted_worker_imports_before_its_first_run_and_an_unused_one_closes_at_once():
+    """``akgvp run`` starts its workers before reading the specs: each imports what a run needs
+    (``warm``) before a run arrives, and one that never got a run is terminated, not awaited."""
+    from akgvp.harness.executors import LocalExecutor
+
+    ex = LocalExecutor(_imported, 1, warm=("wave",), prestart=1)  # a module nothing else here imports
+    got = []
+    try:
+        assert len(ex.idle) == 1 and ex.idle[0].proc.is_alive()  # spawned before any run
+        ex.start("k", "wave")
+        assert wait_for(lambda: bool(got.extend(ex.poll()) or got), 120)
+    finally:
+        ex.close()
+    assert got[0].error is None and got[0].result is True
+
+    unused = LocalExecutor(_imported, 2, warm=("torch", "mlflow"), prestart=2)
+    procs = [w.proc for w in unused.idle]
+    t0 = time.monotonic()
+    unused.close()
+    assert time.monotonic() - t0 < 2.0 and not any(p.is_alive() for p in procs)

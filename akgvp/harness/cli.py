@@ -57,13 +57,19 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .executors import die_with_parent
-    from .runner import run_jobs, write_summary
+    from .runner import local_workers, run_jobs, write_summary
 
     if args.die_with_parent:
         die_with_parent()
-    jobs = [j for f in args.files for j in load(f, args)[1]]
-    outcomes = run_jobs(jobs, runs_root=args.runs_root, tracking_uri=args.tracking_uri, parallel=args.jobs,
-                        executor=args.executor, address=args.address, show_progress=not args.no_progress)
+    # the local workers first: their imports (torch, MLflow: ~4 s) run beside the specs' checks
+    executor = local_workers(args.jobs) if args.executor == "local" else args.executor
+    try:
+        jobs = [j for f in args.files for j in load(f, args)[1]]
+        outcomes = run_jobs(jobs, runs_root=args.runs_root, tracking_uri=args.tracking_uri, parallel=args.jobs,
+                            executor=executor, address=args.address, show_progress=not args.no_progress)
+    finally:
+        if not isinstance(executor, str):
+            executor.close()
     if args.summary:
         write_summary(args.summary, outcomes)
     failed = [o for o in outcomes if o.status == "failed"]

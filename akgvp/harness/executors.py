@@ -2,8 +2,9 @@
 on Ray (``ray``), behind one small interface the runner's claim loop drives.
 
 ``local`` runs each run in a spawned worker process (at most ``n`` at once; a worker whose run
-ended well takes the next, so the start-up is paid once per worker) and reads its result from
-a pipe: a run that raises sends its exception back (made picklable by
+ended well takes the next, so the start-up is paid once per worker; the first workers are
+started with the executor and import what a run needs while the runner is still deciding what
+to run) and reads its result from a pipe: a run that raises sends its exception back (made picklable by
 :func:`akgvp.errors.portable`), and a worker that dies without a word (kill -9, the OOM killer)
 is reported with its exit status — it ends only its own run, never the others.
 """
@@ -15,6 +16,7 @@ import ipaddress
 import multiprocessing as mp
 import os
 import signal
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -59,16 +61,23 @@ def die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
-def _serve(fn: Callable, conn) -> None:
-    """A local worker's loop: run each item the runner sends (``None``: stop) and send back
-    ``("ok", result)`` or ``("error", exception)``.
+def _serve(fn: Callable, conn, warm: tuple[str, ...] = ()) -> None:
+    """A local worker's loop: import the modules ``warm`` names, then run each item the runner
+    sends and send back ``("ok", result)`` or ``("error", exception)``; at ``None``, flush and
+    leave at once (``os._exit``: its results are sent, and the interpreter's teardown of torch and
+    MLflow, 1.3-1.9 s measured, would only delay the runner that waits for it).
 
     The worker ignores SIGINT: Ctrl-C at a terminal reaches the whole process group, and the
     runner alone decides what it means (it ends its workers and marks their runs KILLED); a
     worker that acted on it too would race the runner, ending and reporting its run before the
     runner had seen the interrupt."""
+    import importlib
+    import sys
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent()
+    for name in warm:
+        importlib.import_module(name)
     while (item := conn.recv()) is not None:
         try:
             msg = ("ok", fn(item))
@@ -79,6 +88,10 @@ def _serve(fn: Callable, conn) -> None:
         except Exception as e:  # an unpicklable result
             conn.send(("error", portable(e)))
     conn.close()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
 
 
 @dataclass
@@ -87,36 +100,51 @@ class _Worker:
 
     proc: object
     conn: object
+    used: bool = False  #: has been sent a run (an unused one holds nothing: it is terminated)
 
     @staticmethod
-    def spawn(ctx, fn: Callable) -> _Worker:
+    def spawn(ctx, fn: Callable, warm: tuple[str, ...]) -> _Worker:
         here, there = ctx.Pipe(duplex=True)
-        p = ctx.Process(target=_serve, args=(fn, there), name="akgvp-run-worker")
+        p = ctx.Process(target=_serve, args=(fn, there, warm), name="akgvp-run-worker")
         p.start()
         there.close()
         return _Worker(p, here)
 
-    def stop(self, wait: float = 5.0) -> None:
+    def ask_to_stop(self) -> None:
+        """``None`` down the pipe (the worker flushes and leaves); one never sent a run, perhaps
+        still importing, holds nothing to flush and is terminated."""
+        if not self.used:
+            self.proc.terminate()
         with contextlib.suppress(OSError, ValueError):  # already gone
             self.conn.send(None)
+
+    def join(self, wait: float = 5.0) -> None:
         self.proc.join(wait)
         if self.proc.is_alive():
             self.proc.terminate()
             self.proc.join(wait)
         self.conn.close()
 
+    def stop(self, wait: float = 5.0) -> None:
+        self.ask_to_stop()
+        self.join(wait)
+
 
 class LocalExecutor:
     """At most ``n`` runs at once, each in a spawned worker process. A worker whose run ended
     well takes the next run, so a matrix pays the interpreter, torch's and MLflow's start-up
     once per worker, not once per run; a worker whose run raised is replaced (nothing a failed
-    run left behind reaches the next), and one that dies ends only its own run."""
+    run left behind reaches the next), and one that dies ends only its own run.
 
-    def __init__(self, fn: Callable, n: int):
-        self.fn, self.n = fn, max(1, n)
+    ``prestart`` workers are spawned at once, importing the modules ``warm`` names, so their
+    start-up overlaps whatever the caller does before its first :meth:`start` (the runner's own
+    imports, MLflow's store, the claims) instead of following it."""
+
+    def __init__(self, fn: Callable, n: int, warm: tuple[str, ...] = (), prestart: int = 0):
+        self.fn, self.n, self.warm = fn, max(1, n), tuple(warm)
         self.ctx = mp.get_context("spawn")
         self.live: dict = {}
-        self.idle: list[_Worker] = []
+        self.idle: list[_Worker] = [_Worker.spawn(self.ctx, fn, self.warm) for _ in range(min(prestart, self.n))]
 
     def free(self) -> int:
         return self.n - len(self.live)
@@ -124,7 +152,8 @@ class LocalExecutor:
     def start(self, key, item) -> None:
         while self.idle and not self.idle[-1].proc.is_alive():
             self.idle.pop().stop(0)
-        w = self.idle.pop() if self.idle else _Worker.spawn(self.ctx, self.fn)
+        w = self.idle.pop() if self.idle else _Worker.spawn(self.ctx, self.fn, self.warm)
+        w.used = True
         w.conn.send(item)
         self.live[key] = w
 
@@ -165,9 +194,17 @@ class LocalExecutor:
             w.proc.join(5)
             w.conn.close()
         self.live.clear()
+        for w in self.idle:  # all asked first, so they leave together
+            w.ask_to_stop()
         for w in self.idle:
-            w.stop()
+            w.join()
         self.idle.clear()
+
+    def wait(self, timeout: float) -> None:
+        """Until a running worker reports or ends, or ``timeout`` seconds."""
+        from multiprocessing.connection import wait
+
+        wait([c for w in self.live.values() for c in (w.conn, w.proc.sentinel)], timeout)
 
 
 class InlineExecutor:
@@ -192,6 +229,10 @@ class InlineExecutor:
 
     def running(self) -> int:
         return 0
+
+    def wait(self, timeout: float) -> None:
+        if not self.done:
+            time.sleep(timeout)
 
     def close(self) -> None:
         pass
@@ -245,6 +286,13 @@ class RayExecutor:
     def running(self) -> int:
         return len(self.refs)
 
+    def wait(self, timeout: float) -> None:
+        """Until a run ends, or ``timeout`` seconds."""
+        if self.refs:
+            self.ray.wait(list(self.refs), num_returns=1, timeout=timeout)
+        else:
+            time.sleep(timeout)
+
     def close(self) -> None:
         for r in self.refs:
             self.ray.cancel(r, force=True)
@@ -269,9 +317,12 @@ def _local_ray():
     return ray
 
 
-def make_executor(kind: str, fn: Callable, parallel: int, address: str | None):
+def make_executor(kind: str, fn: Callable, parallel: int, address: str | None, warm: tuple[str, ...] = (),
+                  prestart: int = 0):
+    """The executor ``kind`` (``local`` | ``inline`` | ``ray``); ``warm`` and ``prestart`` are the
+    local workers' (:class:`LocalExecutor`)."""
     if kind == "ray":
         return RayExecutor(fn, address)
     if kind == "inline":
         return InlineExecutor(fn)
-    return LocalExecutor(fn, parallel)
+    return LocalExecutor(fn, parallel, warm, prestart)

@@ -24,7 +24,6 @@ from ..errors import disk_full, interrupt_on_sigterm, is_disk_full
 from ..io import atomic_write_json, expect_path
 from ..rl.config import RunConfig
 from ..spec import RunJob
-from .artifacts import drop_local_copies
 from .metrics import final_metrics
 from .parents import link_and_summarize
 from .recordings import evaluate_recorded
@@ -118,10 +117,18 @@ def _lock(run_dir: Path):
     return f
 
 
+#: What a run imports (torch, the learner, evaluation, Rerun recording, MLflow): a local worker
+#: imports them as it starts, before its first run arrives.
+WORKER_MODULES = ("torch", "akgvp.rl.train", "akgvp.rl.evaluate", "akgvp.viz.runs", "akgvp.harness.artifacts",
+                  "mlflow.tracking")
+
+
 def execute(item: WorkItem) -> dict[str, float]:
     """Worker entry: lock the run folder, mark the MLflow run RUNNING, :func:`run_one`, then
     FINISHED (FAILED on error; a run busy in another process is left alone)."""
     import torch
+
+    from .artifacts import drop_local_copies  # torch: imported in the workers, not the runner
 
     torch.set_num_threads(max(1, item.threads))
     lock = _lock(item.run_dir)
@@ -296,11 +303,20 @@ def _dispatch(outcomes: list[Outcome], make_item: Callable[[Outcome], WorkItem],
         claims.heartbeat()
         board.update(executor.running())
         if waiting or running:
-            time.sleep(poll_s)
+            executor.wait(poll_s)  # back as soon as a run reports
+
+
+def local_workers(parallel: int):
+    """The ``local`` executor, its ``parallel`` workers already starting: their interpreters import
+    :data:`WORKER_MODULES` while the caller reads its specs and opens MLflow, so the first run
+    does not wait for them (``akgvp run`` makes it before anything else)."""
+    from .executors import make_executor
+
+    return make_executor("local", execute, parallel, None, warm=WORKER_MODULES, prestart=parallel)
 
 
 def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri: str | None = None,
-             parallel: int = 1, executor: str = "local", address: str | None = None,
+             parallel: int = 1, executor="local", address: str | None = None,
              backend: Backend | None = None, show_progress: bool = True) -> list[Outcome]:
     """Run every job not yet FINISHED in MLflow; ``executor`` is ``local`` (one process per run,
     ``parallel`` at once), ``ray`` (the cluster at ``address``) or ``inline``. Ctrl-C or SIGTERM
@@ -310,8 +326,9 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
     a shell without job control; Python then keeps it ignored) ignores Ctrl-C, as POSIX expects:
     stop it with SIGTERM.
 
-    Each job is claimed (:mod:`akgvp.harness.leases`) right before it starts, so any number of
-    runners on one store run each digest once."""
+    ``executor`` is a kind or an executor already made (:func:`local_workers`); either way it is
+    closed on return. Each job is claimed (:mod:`akgvp.harness.leases`) right before it starts,
+    so any number of runners on one store run each digest once."""
     import os
 
     from .executors import make_executor
@@ -319,7 +336,9 @@ def run_jobs(jobs: list[RunJob], *, runs_root: str | Path = "runs", tracking_uri
 
     jobs = [identify(j) for j in jobs]  # the digest covers the data each run reads
     runs_root = expect_path(runs_root, "--runs-root", "out-dir", "a folder for the run folders").resolve()
-    ex = make_executor(executor, execute, parallel, address)  # first: a refused executor leaves no trace
+    # first: a refused executor leaves no trace, and local workers import while the runner decides
+    ex = executor if not isinstance(executor, str) else make_executor(
+        executor, execute, parallel, address, warm=WORKER_MODULES, prestart=min(parallel, len(jobs)))
     try:
         return _run_matrix(jobs, runs_root, Tracking(tracking_uri), ex, max(1, (os.cpu_count() or 1) // max(1, parallel)),
                            backend, show_progress)
