@@ -92,9 +92,9 @@ def _failure(stderr: str) -> str:
     return "\n".join(named[-40:] + ["..."] + [ln[:300] for ln in lines[-5:]])
 
 
-def _runner(tmp_path: Path, uri: str, runs_root: Path, parallel: int, sleep: str) -> subprocess.Popen:
+def _runner(tmp_path: Path, uri: str, runs_root: Path, parallel: int, env: dict | None = None) -> subprocess.Popen:
     script = RUNNER.format(here=str(HERE), spec=str(tmp_path / "spec.yaml"), runs=str(runs_root), uri=uri, parallel=parallel)
-    return subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env={**os.environ, "FAKE_SLEEP": sleep},
+    return subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], env={**os.environ, **(env or {})},
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
@@ -175,7 +175,7 @@ def test_two_runners_on_one_spec_and_a_new_db_finish_each_digest_exactly_once(tm
     (tmp_path / "spec.yaml").write_text(SPEC)
     _, jobs = check(tmp_path / "spec.yaml")
     uri, runs_root = f"sqlite:///{tmp_path / 'new.db'}", tmp_path / "runs"  # a brand-new db: both migrate it
-    procs = [_runner(tmp_path, uri, runs_root, 1, "0.3") for _ in range(2)]
+    procs = [_runner(tmp_path, uri, runs_root, 1) for _ in range(2)]
     outs = [p.communicate(timeout=240) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [_failure(o[1]) for o in outs]
     runs = all_runs(uri)
@@ -192,14 +192,16 @@ def test_two_runners_on_one_spec_and_a_new_db_finish_each_digest_exactly_once(tm
 @pytest.mark.slow
 def test_kill_9_of_one_worker_ends_only_its_run(rig, tmp_path: Path):
     _, uri, runs_root = rig
-    proc = _runner(tmp_path, uri, runs_root, 2, "1.0")
+    gate = tmp_path / "gate"  # every run waits after its first chunk until this file exists
+    proc = _runner(tmp_path, uri, runs_root, 2, {"FAKE_GATE": str(gate)})
     deadline = time.time() + 120
-    logs = lambda: sorted(runs_root.glob("*/*/*/calls.log"))  # noqa: E731
-    while time.time() < deadline and not logs():
+    held = lambda: sorted(runs_root.glob("*/*/*/at-gate"))  # noqa: E731
+    while time.time() < deadline and not held():
         time.sleep(0.1)
-    assert logs(), "no worker started"
-    victim_dir = logs()[0].parent
-    os.kill(int(logs()[0].read_text().split()[0]), signal.SIGKILL)
+    assert held(), "no run reached the gate"
+    victim_dir = held()[0].parent  # killed mid-run, never between its FINISHED and its report
+    os.kill(int((victim_dir / "calls.log").read_text().split()[0]), signal.SIGKILL)
+    gate.touch()
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 1, err[-2000:]
     runs = all_runs(uri)
