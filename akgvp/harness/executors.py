@@ -76,8 +76,9 @@ def _serve(fn: Callable, conn, warm: tuple[str, ...] = ()) -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent()
-    for name in warm:
-        importlib.import_module(name)
+    for name in warm:  # a head start only: a module that fails here fails again in the run, which reports it
+        with contextlib.suppress(Exception):
+            importlib.import_module(name)
     while (item := conn.recv()) is not None:
         try:
             msg = ("ok", fn(item))
