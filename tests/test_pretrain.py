@@ -302,6 +302,37 @@ def test_detector_output_shape_and_range(tiny_detector, tiny_world_root, tmp_pat
     np.testing.assert_array_equal(det.confidences(rebuilt), conf)
 
 
+def test_folding_the_batchnorms_keeps_the_detectors_confidences(tiny_detector):
+    """The detector file loads for inference with every BatchNorm folded into its convolution
+    (and channels-last): the same confidences to float rounding, on weights whose BatchNorm
+    statistics are far from the identity."""
+    import copy
+
+    import torch
+
+    from akgvp.pretrain.detector import DetectorNet, DetectorSpec, LearnedDetector, fold_batchnorm
+
+    torch.manual_seed(0)
+    net = DetectorNet(DetectorSpec(input_size=64, head="fpn"))
+    bns = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert bns
+    for m in bns:
+        m.running_mean.uniform_(-1, 1)
+        m.running_var.uniform_(0.2, 3)
+        m.weight.data.uniform_(0.5, 1.5)
+        m.bias.data.uniform_(-0.5, 0.5)
+    net.eval()
+    folded = fold_batchnorm(copy.deepcopy(net))
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    frames = np.random.default_rng(0).integers(0, 256, (8, 64, 64, 3), dtype=np.uint8)
+    ref = net.confidences(frames)
+    np.testing.assert_allclose(folded.confidences(frames), ref, atol=1e-5)
+    assert ref.std() > 0.01  # not a constant map that any folding would keep
+
+    det = LearnedDetector(tiny_detector[0])
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in det.net.modules())
+
+
 def test_learned_detector_fills_obs_visible(tiny_detector, tiny_world_root):
     from akgvp.envs.vec import EnvObs
     from akgvp.graph.observe import view_features
