@@ -86,3 +86,25 @@ def test_the_identity_leaves_out_only_where_a_run_computes(field):
     section, _, key = field.rpartition(".")
     assert key not in (ident[section] if section else ident)
     assert ident["encoder"]["scale"] == "tiny" and ident["navigator"]["options"]["use_img"] is True
+
+
+def test_a_data_files_sha_is_read_once_per_version_of_it(tmp_path):
+    """Identity hashes each file once per version in a process (a matrix's runs read the same
+    stores and lists), and a file replaced, rewritten or removed is hashed again."""
+    import hashlib
+
+    from akgvp.harness import identity
+    from akgvp.io import atomic_write_bytes
+
+    f = tmp_path / "manifest.json"
+    atomic_write_bytes(f, b"one")
+    before = identity._sha_of.cache_info()
+    assert identity._file_sha(f) == identity._file_sha(f) == hashlib.sha256(b"one").hexdigest()
+    after = identity._sha_of.cache_info()
+    assert (after.misses - before.misses, after.hits - before.hits) == (1, 1)  # read once
+    atomic_write_bytes(f, b"two")  # a new file in its place (a rebuilt store)
+    assert identity._file_sha(f) == hashlib.sha256(b"two").hexdigest()
+    f.write_bytes(b"three!")  # rewritten in place
+    assert identity._file_sha(f) == hashlib.sha256(b"three!").hexdigest()
+    f.unlink()
+    assert identity._file_sha(f) == "missing"

@@ -22,6 +22,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -106,10 +107,19 @@ def dvc_hashes(lock: str | Path = "dvc.lock") -> dict[str, str]:
 # ---------------------------------------------------------------------------------- identity
 
 def _file_sha(path: Path) -> str:
+    """sha256 of the file at ``path`` ("missing" if it cannot be read), hashed once per version of
+    it in this process: a file is identified again by its inode, size and change times (every run
+    of a matrix reads the same stores, graphs and lists; a table identifies its runs more than once)."""
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        st = path.stat()
+        return _sha_of(str(path), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
     except OSError:
         return "missing"
+
+
+@functools.lru_cache(maxsize=8192)
+def _sha_of(path: str, ino: int, size: int, mtime_ns: int, ctime_ns: int) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _folder_manifests(folder: Path, pattern: str) -> dict[str, str]:
