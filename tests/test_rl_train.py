@@ -66,8 +66,21 @@ class Kill(Exception):
     pass
 
 
-def test_resume_ends_where_an_uninterrupted_run_ends(data_root, tmp_path):
-    cfg = _cfg(data_root)
+def test_an_annealed_lr_falls_linearly_to_lr_final_and_is_named_a_departure():
+    from akgvp.rl.a3c import lr_at
+    from akgvp.rl.config import TrainConfig
+    from akgvp.rl.departures import departures
+
+    tc = TrainConfig(total_steps=1000, lr=1e-3, lr_final=1e-4)
+    assert [lr_at(tc, s) for s in (0, 500, 1000, 1200)] == pytest.approx([1e-3, 5.5e-4, 1e-4, 1e-4])
+    assert lr_at(TrainConfig(total_steps=1000, lr=1e-3), 900) == 1e-3  # no lr_final: constant, as released
+    cfg = RunConfig.model_validate({"train": {"lr": 1e-4, "lr_final": 1e-5}})
+    assert [d.label for d in departures(cfg) if d.key == "lr"] == ["lr 0.0001 falling linearly to 1e-05 (released 0.0001, constant)"]
+
+
+@pytest.mark.parametrize("schedule", [{}, {"lr": 1e-3, "lr_final": 1e-4}], ids=["constant-lr", "annealed-lr"])
+def test_resume_ends_where_an_uninterrupted_run_ends(data_root, tmp_path, schedule):
+    cfg = _cfg(data_root, **schedule)
     full = train(cfg, tmp_path / "full")
 
     def kill_after_two(point, steps):
@@ -87,6 +100,9 @@ def test_resume_ends_where_an_uninterrupted_run_ends(data_root, tmp_path):
     assert _same_state(a["model"], b["model"])
     sa, sb = a["optimizer"]["state"], b["optimizer"]["state"]
     assert all(_same_state(sa[k], sb[k]) for k in sa)
+    # the last update (from step 288 of 320) ran at the schedule's rate: 1e-3 - 0.9 * 9e-4 annealed
+    last_lr = a["optimizer"]["param_groups"][0]["lr"]
+    assert last_lr == pytest.approx(1.9e-4 if schedule else cfg.train.lr) == b["optimizer"]["param_groups"][0]["lr"]
     assert [p["steps"] for p in full.curves] == [p["steps"] for p in resumed.curves]
     assert _same_state(load_checkpoint(full.best_checkpoint)["model"], load_checkpoint(resumed.best_checkpoint)["model"])
 

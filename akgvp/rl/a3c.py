@@ -107,6 +107,16 @@ class SharedAdam:
         return self
 
 
+def lr_at(tc, steps: int) -> float:
+    """The learning rate of an update that starts at global env step ``steps``: ``tc.lr``, or with
+    ``tc.lr_final`` the linear schedule from ``lr`` (step 0) to ``lr_final`` (``total_steps``).
+    A function of the step count only, so a resumed run follows the schedule it started on."""
+    if tc.lr_final is None:
+        return tc.lr
+    frac = min(max(steps / tc.total_steps, 0.0), 1.0)
+    return tc.lr + (tc.lr_final - tc.lr) * frac
+
+
 def clip_grad_norm(params: list[torch.nn.Parameter], max_norm: float) -> torch.Tensor:
     """``torch.nn.utils.clip_grad_norm_(params, max_norm)`` (its total norm and its scaling,
     ``clip_grads_with_norm_``), without the pass that multiplies every gradient by exactly 1.0
@@ -288,6 +298,7 @@ class Learner:
         self.start_chunk(chunk)
         t0, steps = time.perf_counter(), start_steps
         while steps < target_steps:
+            self.optimizer.param_groups[0]["lr"] = lr_at(self.tc, steps)
             n = self.update()
             if counter is None:
                 steps += n

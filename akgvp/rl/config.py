@@ -67,6 +67,7 @@ class TrainConfig(_Model):
     rollout: Positive = Field(30, description="n-step rollout length per update (released code: num_steps 50 >= episode length).")
     max_episode_steps: Positive = Field(30, description="Episode length limit in training.")
     lr: PositiveFloat = Field(1e-4, description="Shared Adam learning rate.")
+    lr_final: PositiveFloat | None = Field(None, description="If set, the learning rate falls linearly from lr at step 0 to this at total_steps (a departure, named in the tables); None: constant lr, as released.")
     gamma: Float = Field(0.99, description="Discount.")
     gae_tau: Float = Field(1.0, description="GAE lambda (released code: tau 1.0).")
     entropy_coef: Float = Field(0.01, description="Entropy bonus coefficient.")
