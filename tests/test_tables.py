@@ -172,3 +172,20 @@ def test_budget_report_checks_the_plateau_rule_on_every_seed(logged, tmp_path):
     assert not budget.seed_verdict([(1, 0.30), (2, 0.34)])["last_two_within"]
     files = budget.write(spec, jobs, uri, tmp_path)
     assert [f.suffix for f in files] == [".json", ".png"] and all(f.stat().st_size for f in files)
+    # the file a budget is chosen from says what the curves were measured on
+    prov = data["provenance"]
+    assert prov["detector"].startswith("learned") and "RANDOM-INIT" in prov["weights"] and prov["runs"].startswith("4 finished")
+
+
+def test_budget_command_writes_the_report_of_a_specs_runs(logged, tmp_path, monkeypatch):
+    import json
+
+    from akgvp.cli import main
+
+    _spec, _jobs, uri = logged
+    monkeypatch.chdir(ROOT)
+    rc = main(["budget", "experiments/main.yaml", "--profile", "tiny", "--weights", "random-init",
+               "--imagenet-weights", "random-init", "--tracking-uri", uri, "--out", str(tmp_path / "b")])
+    data = json.loads((tmp_path / "b" / "tableI-main-budget.json").read_text())
+    assert rc == 0 and (tmp_path / "b" / "tableI-main-budget.png").stat().st_size
+    assert data["rows"]["AKGVP (CI)"]["seeds"]["1"]["val_SR"][-1] == pytest.approx(0.74)

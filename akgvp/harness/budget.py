@@ -16,7 +16,7 @@ from pathlib import Path
 from ..io import atomic_write_bytes, read_json
 from ..spec import ExperimentSpec, RunJob
 from .identity import TAG
-from .tables import load_runs, save_fig
+from .tables import load_runs, provenance, save_fig
 
 #: The last two validations of a seed agree within this much SR (a fraction) at the plateau.
 PLATEAU: float = 0.03
@@ -47,6 +47,7 @@ def report(spec: ExperimentSpec, jobs: list[RunJob], uri: str) -> dict:
     from ..policy.base import navigator_class
 
     runs, client = load_runs(uri, spec, jobs), MlflowClient(uri)
+    prov = provenance(spec, jobs, runs)
     trained = [j for j in jobs if not getattr(navigator_class(j.cfg.navigator.name), "sampled_only", False)]
     rows: dict[str, dict] = {}
     for j in trained:
@@ -61,6 +62,7 @@ def report(spec: ExperimentSpec, jobs: list[RunJob], uri: str) -> dict:
         enough = row["val_episodes"] is not None and row["val_episodes"] >= MIN_EPISODES
         row["at_plateau"] = bool(seeds) and enough and all(s["last_two_within"] for s in seeds)
     return {"family": spec.family, "table": spec.table, "profile": spec.profile,
+            "provenance": {k: prov[k] for k in ("world", "weights", "detector", "budget", "seeds", "commit", "runs", "compute", "departures")},
             "rule": f"on every seed the last two validations agree within {PLATEAU * 100:.0f} points of SR, "
                     f"on >= {MIN_EPISODES} validation episodes", "rows": rows}
 
@@ -82,7 +84,9 @@ def plot(data: dict, path: Path) -> None:
     axes[0][0].set_ylabel("val SR (%)")
     if axes[0][0].get_legend_handles_labels()[0]:
         axes[0][0].legend(fontsize=6)
-    fig.suptitle(f"Table {data['table']} ({data['family']}, {data['profile']}): budget at the plateau? {data['rule']}", fontsize=8)
+    prov = data.get("provenance", {})
+    fig.suptitle(f"Table {data['table']} ({data['family']}, {data['profile']}): budget at the plateau? {data['rule']}\n"
+                 f"detector: {prov.get('detector', '?')}; commit {prov.get('commit', '?')}", fontsize=7)
     save_fig(fig, path)
     plt.close(fig)
 

@@ -1,4 +1,4 @@
-"""``akgvp spec check | run | tables | paper-claims | figure3-report | sweep | wall-time``: the harness's commands."""
+"""``akgvp spec check | run | tables | budget | paper-claims | figure3-report | sweep | wall-time``: the harness's commands."""
 
 from __future__ import annotations
 
@@ -111,6 +111,16 @@ def cmd_tables(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_budget(args: argparse.Namespace) -> int:
+    from . import budget
+    from .tracking import default_tracking_uri
+
+    spec, jobs = load(args.file, args)
+    for f in budget.write(spec, jobs, default_tracking_uri(args.tracking_uri), args.out):
+        print(f)
+    return 0
+
+
 def cmd_paper_claims(args: argparse.Namespace) -> int:
     from . import paper_claims
 
@@ -189,6 +199,12 @@ def register(sub) -> None:
     t.add_argument("--metrics-dir", type=Path, help="also write <dir>/<family>.json: SR/SPL/DTS mean and std per row (DVC metrics)")
     t.add_argument("--plots-dir", type=Path, help="also write <dir>/<family>.csv: each row's validation curve, one line per validation, mean over seeds (DVC plots)")
     t.set_defaults(func=cmd_tables)
+
+    b = sub.add_parser("budget", help="is each trained row's budget at the plateau of its validation curve? (reads validation, never test)")
+    b.add_argument("file", help="spec file whose runs to read")
+    _matrix_args(b)
+    b.add_argument("--out", type=Path, required=True, help="folder of table<N>-<family>-budget.json and .png")
+    b.set_defaults(func=cmd_budget)
 
     c = sub.add_parser("paper-claims", help="which of the paper's claims the tables support: claims.md and claims.json")
     c.add_argument("--profile", default="demo", help="reports/<profile>/ holds the tables and gets the report (default demo)")
