@@ -73,20 +73,27 @@ def plot(data: dict, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
-    rows = data["rows"]
-    fig, axes = plt.subplots(1, max(1, len(rows)), figsize=(3.2 * max(1, len(rows)), 2.8), squeeze=False, sharey=True)
+    rows, prov = data["rows"], data.get("provenance", {})
+    n = max(1, len(rows))
+    fig, axes = plt.subplots(1, n, figsize=(max(6.4, 3.2 * n), 3.0), squeeze=False, sharey=True)
     for ax, (name, row) in zip(axes[0], rows.items(), strict=False):
         for seed, s in row["seeds"].items():
             ax.plot(s["steps"], [100 * v for v in s["val_SR"]], marker=".", lw=1, label=f"seed {seed}")
-        ax.set_title(f"{name}\n{'plateau' if row['at_plateau'] else 'NOT at plateau'}", fontsize=8)
+        ax.set_title(f"{name}: {'at the plateau' if row['at_plateau'] else 'NOT at the plateau'}", fontsize=8)
         ax.set_xlabel("env steps", fontsize=7)
-    axes[0][0].set_ylabel("val SR (%)")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
+        ax.tick_params(labelsize=7)
+    axes[0][0].set_ylabel("val SR (%)", fontsize=8)
     if axes[0][0].get_legend_handles_labels()[0]:
         axes[0][0].legend(fontsize=6)
-    prov = data.get("provenance", {})
-    fig.suptitle(f"Table {data['table']} ({data['family']}, {data['profile']}): budget at the plateau? {data['rule']}\n"
-                 f"detector: {prov.get('detector', '?')}; commit {prov.get('commit', '?')}", fontsize=7)
+    detector = str(prov.get("detector", "?")).split(" (")[0]
+    steps = " / ".join(f"{n:,}" for n in sorted({r["steps"] for r in rows.values()}))
+    fig.suptitle(f"Table {data['table']} ({data['family']}, {data['profile']}) - budget at the plateau? {data['rule']}\n"
+                 f"detector {detector}; {steps} steps per run; commit {str(prov.get('commit', '?'))[:12]}",
+                 fontsize=7)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
     save_fig(fig, path)
     plt.close(fig)
 
