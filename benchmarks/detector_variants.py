@@ -49,6 +49,11 @@ VARIANTS: dict[str, dict] = {
     "fpn-96-rfs": {"spec": {"input_size": 96, "head": "fpn", "sampling": "repeat-factor"}},
     "fpn-96-rfs-imagenet": {"spec": {"input_size": 96, "head": "fpn", "sampling": "repeat-factor", "init": "imagenet"}},
     "fpn-64-rfs-imagenet": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor", "init": "imagenet"}},
+    # the demo's detector with the rare categories drawn more often (t 0.3: sqrt(0.3 / f) instead of
+    # sqrt(0.1 / f)), or trained 1.5x longer: the small goal categories are the ones below 0.3
+    "fpn-64-rfs0.3-imagenet": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor", "repeat_threshold": 0.3,
+                                        "init": "imagenet"}},
+    "fpn-64-rfs-imagenet-1200": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor", "init": "imagenet"}, "steps": 1200},
     "fpn1-64-rfs": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor", "levels": [1, 2, 3, 4]}},
     "fpn-64-rfs-lr4e-3": {"spec": {"input_size": 64, "head": "fpn", "sampling": "repeat-factor"}, "lr": 4e-3},
     "fpn-patch-96": {"spec": {"input_size": 96, **FPN}},
