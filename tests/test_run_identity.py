@@ -108,3 +108,14 @@ def test_a_data_files_sha_is_read_once_per_version_of_it(tmp_path):
     assert identity._file_sha(f) == hashlib.sha256(b"three!").hexdigest()
     f.unlink()
     assert identity._file_sha(f) == "missing"
+
+
+def test_a_train_field_added_later_leaves_the_digest_while_unset():
+    """``train.lr_final`` came after runs were logged: unset, it is not in the identity (their
+    digests stand, so a store's runs are skipped or resumed, not run again); set, it is."""
+    from akgvp.rl.config import RunConfig
+    from akgvp.spec import digest
+
+    plain, annealed = RunConfig(), RunConfig.model_validate({"train": {"lr_final": 1e-5}})
+    assert "lr_final" not in plain.identity()["train"] and annealed.identity()["train"]["lr_final"] == 1e-5
+    assert digest(plain) != digest(annealed)

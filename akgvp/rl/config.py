@@ -30,6 +30,9 @@ ENCODER_SCALES: tuple[str, ...] = get_args(EncoderScale)
 #: run is; ``detector_weights`` names a file whose content is identified instead
 #: (:func:`akgvp.harness.identity.data_identity`). Left out of :meth:`RunConfig.identity`.
 NOT_IDENTITY: dict = {"data_root": True, "detector_weights": True, "train": {"device"}}
+#: Train fields added after runs were logged: left out of the identity while unset (None), so a
+#: store's runs keep their digests (and are skipped or resumed, not run again) across the change.
+UNSET_NOT_IDENTITY: tuple[str, ...] = ("lr_final",)
 
 
 class _Model(BaseModel):
@@ -136,6 +139,9 @@ class RunConfig(_Model):
         out = self.model_dump(mode="json", exclude=NOT_IDENTITY)
         out["encoder"]["scale"] = self.encoder.resolved_scale(self.profile)
         out["navigator"]["options"] = resolved_options(self.navigator)
+        for key in UNSET_NOT_IDENTITY:  # fields added later: unset, a run keeps the digest it had before them
+            if out["train"].get(key) is None:
+                out["train"].pop(key, None)
         return out
 
 
