@@ -72,8 +72,8 @@ def test_an_annealed_lr_falls_linearly_to_lr_final_and_is_named_a_departure():
     from akgvp.rl.departures import departures
 
     tc = TrainConfig(total_steps=1000, lr=1e-3, lr_final=1e-4)
-    assert [lr_at(tc, s) for s in (0, 500, 1000, 1200)] == pytest.approx([1e-3, 5.5e-4, 1e-4, 1e-4])
-    assert lr_at(TrainConfig(total_steps=1000, lr=1e-3), 900) == 1e-3  # no lr_final: constant, as released
+    assert [lr_at(s, tc) for s in (0, 500, 1000, 1200)] == pytest.approx([1e-3, 5.5e-4, 1e-4, 1e-4])
+    assert lr_at(900, TrainConfig(total_steps=1000, lr=1e-3)) == 1e-3  # no lr_final: constant, as released
     cfg = RunConfig.model_validate({"train": {"lr": 1e-4, "lr_final": 1e-5}})
     assert [d.label for d in departures(cfg) if d.key == "lr"] == ["lr 0.0001 falling linearly to 1e-05 (released 0.0001, constant)"]
 

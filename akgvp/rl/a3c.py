@@ -107,10 +107,11 @@ class SharedAdam:
         return self
 
 
-def lr_at(tc, steps: int) -> float:
+def lr_at(steps: int, tc) -> float:
     """The learning rate of an update that starts at global env step ``steps``: ``tc.lr``, or with
     ``tc.lr_final`` the linear schedule from ``lr`` (step 0) to ``lr_final`` (``total_steps``).
-    A function of the step count only, so a resumed run follows the schedule it started on."""
+    A function of the step count only, so a resumed run follows the schedule it started on (the
+    argument order of the pre-trainings' :func:`akgvp.pretrain.loop.lr_at`)."""
     if tc.lr_final is None:
         return tc.lr
     frac = min(max(steps / tc.total_steps, 0.0), 1.0)
@@ -298,7 +299,7 @@ class Learner:
         self.start_chunk(chunk)
         t0, steps = time.perf_counter(), start_steps
         while steps < target_steps:
-            self.optimizer.param_groups[0]["lr"] = lr_at(self.tc, steps)
+            self.optimizer.param_groups[0]["lr"] = lr_at(steps, self.tc)
             n = self.update()
             if counter is None:
                 steps += n

@@ -38,9 +38,10 @@ def departures(cfg: RunConfig, released_reward: dict[str, float] | None = None) 
     if cls is not None and cls.sampled_only:
         return []
     tc, out = cfg.train, []
-    if tc.lr != RELEASED_LR or tc.lr_final is not None:
-        to = "" if tc.lr_final is None else f" falling linearly to {tc.lr_final:g}"
-        out.append(Departure("lr", f"lr {tc.lr:g}{to} (released {RELEASED_LR:g}{'' if tc.lr_final is None else ', constant'})"))
+    if tc.lr_final is not None:
+        out.append(Departure("lr", f"lr {tc.lr:g} falling linearly to {tc.lr_final:g} (released {RELEASED_LR:g}, constant)"))
+    elif tc.lr != RELEASED_LR:
+        out.append(Departure("lr", f"lr {tc.lr:g} (released {RELEASED_LR:g})"))
     if tc.rollout < tc.max_episode_steps or tc.envs_per_worker > 1:
         out.append(Departure("updates", f"an update every {tc.rollout} steps of {tc.envs_per_worker} episodes "
                                         "(released: one per episode)"))
