@@ -30,9 +30,9 @@ from __future__ import annotations
 import contextlib
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
+from . import kernels
 from .replay import ReplayLinear
 
 
@@ -46,7 +46,7 @@ class _TapedLinear(torch.autograd.Function):
         inp = x if tail is None else torch.cat([x, tail], -1)
         ctx.save_for_backward(inp, weight)
         ctx.tape, ctx.width = tape, x.shape[-1]
-        return F.linear(inp, weight, bias)
+        return kernels.linear(inp, weight, bias)
 
     @staticmethod
     def backward(ctx, grad_out: Tensor):
@@ -54,11 +54,12 @@ class _TapedLinear(torch.autograd.Function):
         ctx.tape.append((grad_out, inp))
         g, w = grad_out.to(weight.dtype), ctx.width
         need_x, need_tail = ctx.needs_input_grad[0], ctx.needs_input_grad[4]
+        g2 = g.reshape(-1, g.shape[-1])
         if need_x and need_tail:
-            gi = (g @ weight).to(inp.dtype)
+            gi = kernels.mm(g2, weight).view(*g.shape[:-1], -1).to(inp.dtype)
             return gi[..., :w], None, None, None, gi[..., w:]
-        grad_x = (g @ weight[:, :w]).to(inp.dtype) if need_x else None
-        grad_tail = (g @ weight[:, w:]).to(inp.dtype) if need_tail else None
+        grad_x = kernels.mm(g2, weight[:, :w]).view(*g.shape[:-1], -1).to(inp.dtype) if need_x else None
+        grad_tail = kernels.mm(g2, weight[:, w:]).view(*g.shape[:-1], -1).to(inp.dtype) if need_tail else None
         return grad_x, None, None, None, grad_tail
 
 
@@ -147,7 +148,7 @@ def _backward_pending(layers: list[DeferredLinear]) -> bool:
         m.pending[:] = [s for s in m.pending if s.grad_out is None]  # reached by a later round, or never
         g = torch.cat([s.grad_out.reshape(-1, m.out_features) for s in slots]).to(m.weight.dtype)
         width = slots[0].x.shape[-1]  # the deferred part: the first ``width`` input features
-        gx = (g @ m.weight[:, :width]).split([s.grad_out[..., 0].numel() for s in slots])
+        gx = kernels.mm(g, m.weight[:, :width]).split([s.grad_out[..., 0].numel() for s in slots])
         xs += [s.x for s in slots]
         grads += [gi.view(s.x.shape).to(s.x.dtype) for gi, s in zip(gx, slots, strict=True)]
     if xs:
@@ -168,7 +169,7 @@ def flush(model: nn.Module) -> None:
         g = torch.cat([t[0].reshape(-1, t[0].shape[-1]) for t in m.tape]).to(m.weight.dtype)
         x = torch.cat([t[1].reshape(-1, t[1].shape[-1]) for t in m.tape]).to(m.weight.dtype)
         m.tape.clear()
-        gw = g.t() @ x
+        gw = kernels.mm(g.t(), x)
         m.weight.grad = gw if m.weight.grad is None else m.weight.grad.add_(gw)
         if m.bias is not None:
             gb = g.sum(0)

@@ -43,6 +43,9 @@ def compute_env() -> dict[str, str]:
 def environment_tags(cfg: RunConfig) -> dict[str, str]:
     """MLflow tags (without the ``akgvp.`` prefix) of the compute environment and the dtypes used."""
     env = {f"env.{k}": v for k, v in compute_env().items()}
+    from . import kernels  # torch: only where a run is tagged
+
+    env["env.matmul"] = kernels.resolve(cfg.train.matmul, cfg.train.threads)  # the run's process probes the same way
     env["env.dtypes"] = (f"train {'bf16' if cfg.train.bf16 else 'fp32'}, eval {'bf16' if cfg.eval.bf16 else 'fp32'}, "
                          f"features fp16 store, {cfg.train.threads} thread(s) per run")
     return env

@@ -26,6 +26,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from . import kernels
+
 ACTING, REPLAYING = "acting", "replaying"
 
 
@@ -181,13 +183,13 @@ class _Replayed(torch.autograd.Function):
         need_x, need_tail, need_w, need_b = ctx.needs_input_grad[:4]
         g = grad.to(w.dtype)
         width = x.shape[-1]
-        gx = (g @ w[:, :width]).to(x.dtype) if need_x else None
-        gtail = (g @ w[:, width:]).to(tail.dtype) if need_tail else None
         g2 = g.reshape(-1, g.shape[-1])
+        gx = kernels.mm(g2, w[:, :width]).view(*g.shape[:-1], width).to(x.dtype) if need_x else None
+        gtail = kernels.mm(g2, w[:, width:]).view(*g.shape[:-1], -1).to(tail.dtype) if need_tail else None
         gw = gb = None
         if need_w:
             inp = x if tail is None else torch.cat([x, tail], -1)
-            gw = g2.t() @ inp.reshape(-1, inp.shape[-1]).to(w.dtype)
+            gw = kernels.mm(g2.t(), inp.reshape(-1, inp.shape[-1]).to(w.dtype))
         if need_b and ctx.has_bias:
             gb = g2.sum(0)
         return (gx, gtail, gw, gb, *([None] * ctx.n_ys))
@@ -215,4 +217,4 @@ class ReplayLinear(Recorded, nn.Linear):
         return y
 
     def plain_forward(self, x: Tensor, tail: Tensor | None) -> Tensor:
-        return F.linear(x if tail is None else torch.cat([x, tail], -1), self.weight, self.bias)
+        return kernels.linear(x if tail is None else torch.cat([x, tail], -1), self.weight, self.bias)

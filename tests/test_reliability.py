@@ -419,6 +419,7 @@ def test_runs_record_the_compute_environment_and_a_mixed_table_says_so(rig, tmp_
     runs = all_runs(uri)
     tags = runs[0].data.tags
     assert tags["akgvp.env.cpu"] and tags["akgvp.env.torch"] and "akgvp.env.isa" in tags and "fp32" in tags["akgvp.env.dtypes"]
+    assert tags["akgvp.env.matmul"] in ("torch", "onednn")  # the library that computed the products
     spec = load_spec(tmp_path / "spec.yaml")
     assert "MIXED" not in T.build(spec, jobs, uri).provenance["compute"]
     t.client.set_tag(runs[0].info.run_id, "akgvp.env.cpu", "Some Other CPU")
@@ -572,7 +573,8 @@ def test_deterministic_pins_fp32_and_threads_and_refuses_a_bf16_store(tiny_built
     (tmp_path / "spec.yaml").write_text(text)
     job = check(tmp_path / "spec.yaml")[1][0]
     det = make_deterministic(job)
-    assert (det.cfg.train.bf16, det.cfg.eval.bf16, det.cfg.train.threads) == (False, False, 1) and det.digest != job.digest
+    assert (det.cfg.train.bf16, det.cfg.eval.bf16, det.cfg.train.threads, det.cfg.train.matmul) == (False, False, 1, "torch")
+    assert det.digest != job.digest
     manifests[0].write_text(json.dumps({**json.loads(manifests[0].read_text()), "compute": "bf16"}))
     with pytest.raises(InputError, match="fp32 under --deterministic"):
         make_deterministic(job)

@@ -15,6 +15,7 @@ import torch
 from test_rl_toys import toy_setup
 from toys import toy_scene
 
+from akgvp import kernels
 from akgvp.cli import main
 from akgvp.constants import room_type_of
 from akgvp.encoders import create_encoder
@@ -127,6 +128,21 @@ def test_a_2k_step_run_gives_the_metrics_of_the_taped_learner(data_root, tmp_pat
     wa, wb = load_checkpoint(old.last_checkpoint)["model"], load_checkpoint(new.last_checkpoint)["model"]
     assert all(torch.allclose(wa[k], wb[k], rtol=1e-4, atol=1e-6) for k in wa)
     ma, mb = (evaluate(r.best_checkpoint, cfg, tmp_path / f"e{i}").metrics for i, r in enumerate((old, new)))
+    assert mb == pytest.approx(ma, rel=1e-6)
+
+
+@pytest.mark.skipif("onednn" not in kernels.available(), reason="this torch has no oneDNN")
+def test_a_2k_step_run_by_onednns_products_gives_the_metrics_of_torchs(data_root, tmp_path):
+    """``train.matmul``: the same seed gives the same curves, weights and test metrics whichever
+    library multiplies (the same products, sums in another order), within float tolerance."""
+    cfg = _cfg(data_root, total_steps=2048, checkpoint_every=512, val_every=1024)
+    runs = [train(cfg.model_copy(update={"train": cfg.train.model_copy(update={"matmul": m})}), tmp_path / m) for m in ("torch", "onednn")]
+    for a, b in zip(*(r.curves for r in runs), strict=True):
+        for k in a.keys() - {"steps_per_s"}:
+            assert b[k] == pytest.approx(a[k], rel=1e-4, abs=1e-6), k
+    wa, wb = (load_checkpoint(r.last_checkpoint)["model"] for r in runs)
+    assert all(torch.allclose(wa[k], wb[k], rtol=1e-4, atol=1e-6) for k in wa)
+    ma, mb = (evaluate(r.best_checkpoint, cfg, tmp_path / f"e{i}").metrics for i, r in enumerate(runs))
     assert mb == pytest.approx(ma, rel=1e-6)
 
 

@@ -183,8 +183,9 @@ def identify(job: RunJob) -> RunJob:
     return dataclasses.replace(job, digest=hashlib.sha256(blob.encode()).hexdigest())
 
 
-#: What ``--deterministic`` pins in every run, so a rerun gives the same numbers: fp32 navigator compute, one intra-op thread.
-DETERMINISTIC = {"train": {"bf16": False, "threads": 1}, "eval": {"bf16": False}}
+#: What ``--deterministic`` pins in every run, so a rerun gives the same numbers: fp32 navigator compute, one intra-op thread,
+#: torch's own products (``train.matmul: auto`` chooses by a timing).
+DETERMINISTIC = {"train": {"bf16": False, "threads": 1, "matmul": "torch"}, "eval": {"bf16": False}}
 
 
 def make_deterministic(job: RunJob) -> RunJob:

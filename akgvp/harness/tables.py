@@ -178,7 +178,7 @@ def _reused(runs: pd.DataFrame) -> str:
 
 def _environment(runs: pd.DataFrame) -> str:
     """The CPU / ISA / torch / BLAS / dtypes of the runs; MIXED when they differ."""
-    keys = ("env.cpu", "env.isa", "env.torch", "env.blas", "data.features.compute", "env.dtypes")
+    keys = ("env.cpu", "env.isa", "env.torch", "env.blas", "env.matmul", "data.features.compute", "env.dtypes")
     cols = [f"tags.{TAG}{k}" for k in keys]
     if runs.empty or not any(c in runs for c in cols):
         return "—"

@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from .. import kernels
 from ..constants import DONE
 from ..replay import Dropout, RandomKeep, Recorded  # noqa: F401  (Dropout, RandomKeep: the navigators' building blocks)
 from .lstm import LSTMStack  # noqa: F401  (re-exported: the navigators' core)
@@ -81,7 +82,7 @@ def conv1x1(conv: nn.Conv2d, x: Tensor) -> Tensor:
     b, c, h, w = x.shape
     if h * w > MATMUL_MAX_POSITIONS:
         return F.conv2d(x, conv.weight, conv.bias)
-    y = F.linear(x.permute(0, 2, 3, 1).reshape(-1, c), conv.weight.view(conv.out_channels, c), conv.bias)
+    y = kernels.linear(x.permute(0, 2, 3, 1).reshape(-1, c), conv.weight.view(conv.out_channels, c), conv.bias)
     return y.view(b, h, w, -1).permute(0, 3, 1, 2)
 
 
@@ -130,8 +131,8 @@ class _ReplayedConv1x1(torch.autograd.Function):
         if xs[0].shape[2] * xs[0].shape[3] <= MATMUL_MAX_POSITIONS:
             g2 = g.permute(0, 2, 3, 1).reshape(-1, o)
             x2 = torch.cat([x.permute(0, 2, 3, 1).reshape(-1, c) for x in xs]).to(w.dtype)
-            gw = (g2.t() @ x2).view_as(w) if need_w else None
-            gx = (g2 @ w.view(o, c)) if any(need_x) else None
+            gw = kernels.mm(g2.t(), x2).view_as(w) if need_w else None
+            gx = kernels.mm(g2, w.view(o, c)) if any(need_x) else None
             gxs = [None] * len(xs) if gx is None else [
                 p.view(x.shape[0], x.shape[2], x.shape[3], c).permute(0, 3, 1, 2).to(x.dtype)
                 for p, x in zip(gx.split([x[:, 0].numel() for x in xs]), xs, strict=True)]

@@ -22,6 +22,7 @@ import math
 import torch
 from torch import Tensor, nn
 
+from .. import kernels
 from ..deferred import DeferredLinear
 from ..replay import Recorded
 
@@ -107,8 +108,8 @@ class _LSTMSequence(torch.autograd.Function):
             g_pre = _layer_backward(g_out, acts[5 * layer:5 * layer + 5], c_in[:, layer], weights[layer], kf)
             w = weights[layer]
             inp = torch.cat([x_l.to(w.dtype), h_in[:, layer].to(w.dtype)], -1)
-            g_w[layer], g_b[layer] = g_pre.t() @ inp, g_pre.sum(0)
-            g_in = g_pre @ w[:, :x_l.shape[-1]]
+            g_w[layer], g_b[layer] = kernels.mm(g_pre.t(), inp), g_pre.sum(0)
+            g_in = kernels.mm(g_pre, w[:, :x_l.shape[-1]])
             if layer:
                 g_out = g_in.view(t_len, b, -1)
             else:
@@ -126,7 +127,7 @@ def _layer_backward(g_out: Tensor, acts: list[Tensor], c_prev: Tensor, weight: T
     k_ifg = torch.stack([g * i * (1 - i), c_prev * f * (1 - f), i * (1 - g * g)], 2)  # d pre / dc, gates i, f, g
     k_o = tc * o * (1 - o)  # d pre_o / dh
     dc_dh = o * (1 - tc * tc)
-    w_hh = weight[:, weight.shape[1] - hidden:].float()
+    w_hh = weight[:, weight.shape[1] - hidden:].float().contiguous()  # one copy, not one per step (akgvp.kernels: padded rows)
     d_pre = torch.empty(t_len, b, 4, hidden, dtype=torch.float32, device=g_out.device)
     dh_next = dc_next = None
     for t in reversed(range(t_len)):
@@ -135,6 +136,6 @@ def _layer_backward(g_out: Tensor, acts: list[Tensor], c_prev: Tensor, weight: T
         torch.mul(dc.unsqueeze(1), k_ifg[t], out=d_pre[t, :, :3])
         torch.mul(dh, k_o[t], out=d_pre[t, :, 3])
         if t:
-            dh_next = (d_pre[t].view(b, 4 * hidden) @ w_hh).mul_(keep[t])
+            dh_next = kernels.mm(d_pre[t].view(b, 4 * hidden), w_hh).mul_(keep[t])
             dc_next = (dc * f[t]).mul_(keep[t])
     return d_pre.view(t_len * b, 4 * hidden)

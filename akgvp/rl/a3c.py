@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch.optim.adam import adam as fused_adam
 
+from .. import kernels
 from ..deferred import deferred_weight_grads
 from ..envs.vec import VecObjectNav
 from ..replay import Recording
@@ -235,7 +236,7 @@ class Learner:
         steps, actions, rews, dones, state = [], [], [], [], self.nav_state
         with autocast(dev, tc.bf16):  # one block: autocast casts each weight once per rollout
             with torch.no_grad():
-                with rec.acting(self.local):
+                with rec.acting(self.local), kernels.frozen_weights(self.tc.envs_per_worker):
                     for _ in range(tc.rollout):
                         steps.append(to_device(self.builder(self.env_obs, self.prev_probs), dev))
                         out = self.local(steps[-1], self.nav_state)
@@ -317,6 +318,7 @@ def worker_main(worker: int, cfg_json: str, shared, optimizer, counter, commands
 
     cfg = RunConfig.model_validate_json(cfg_json)
     torch.set_num_threads(cfg.train.threads)
+    kernels.set_backend(kernels.resolve(cfg.train.matmul))
     ctx = open_training(cfg)
     local = ctx.make_navigator().to(resolve_device(cfg.train.device))
     local.load_state_dict(shared.state_dict())

@@ -29,7 +29,7 @@ ENCODER_SCALES: tuple[str, ...] = get_args(EncoderScale)
 #: RunConfig fields that say where a run's data lies or which device computes it, not what the
 #: run is; ``detector_weights`` names a file whose content is identified instead
 #: (:func:`akgvp.harness.identity.data_identity`). Left out of :meth:`RunConfig.identity`.
-NOT_IDENTITY: dict = {"data_root": True, "detector_weights": True, "train": {"device"}}
+NOT_IDENTITY: dict = {"data_root": True, "detector_weights": True, "train": {"device", "matmul"}}
 #: Train fields added after runs were logged: left out of the identity while unset (None), so a
 #: store's runs keep their digests (and are skipped or resumed, not run again) across the change.
 UNSET_NOT_IDENTITY: tuple[str, ...] = ("lr_final",)
@@ -80,6 +80,7 @@ class TrainConfig(_Model):
     checkpoint_every: Positive = Field(25_000, description="Write an atomic checkpoint every this many steps.")
     bf16: bool = Field(False, description="bf16 autocast for the navigator's forward/backward on CPU.")
     device: str = Field("auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$", description="Where the navigator, its rollouts, the loss and the optimiser run (train, validation, evaluation): auto (cuda if torch sees a GPU, else cpu) | cpu | cuda[:N]. The environment always runs on the CPU. Not part of a run's identity: a run resumes on another device.")
+    matmul: Literal["auto", "torch", "onednn"] = Field("auto", description="Which library computes the navigator's fp32 products on the CPU (akgvp.kernels): torch's BLAS (MKL), oneDNN, or auto: the faster of the two on this machine, timed at start-up. Products in float: not part of a run's identity.")
     threads: Positive = Field(1, description="torch intra-op threads per worker (and for validation/evaluation); 1 avoids OpenMP spin contention when workers share cores.")
     zero_shot: bool = Field(False, description="Remove the 6 held-out categories from every training-time input: targets, graphs, detector reports, view features, priors, and model selection (val-seen) (Table II).")
     rewards: RewardConfig = Field(default_factory=RewardConfig, description="Reward settings.")

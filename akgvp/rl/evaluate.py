@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from .. import kernels
 from ..constants import ROOM_TYPES
 from ..envs.metrics import behaviour, proximity_summary, summarize
 from ..envs.trace import EpisodeTrace
@@ -132,7 +133,7 @@ def run_episodes(model: torch.nn.Module, world, builder, episodes: list, ec: Eva
 
     for i in np.flatnonzero(obs.active):
         open_slot(int(i))
-    with torch.no_grad(), autocast(model_device(model), bf16):  # one block: weights cast once
+    with torch.no_grad(), autocast(model_device(model), bf16), kernels.frozen_weights(ec.batch):  # one block: weights cast / packed once
         while not env.finished:
             act = np.flatnonzero(obs.active)  # finished slots are left out of the forward pass
             out, state = _forward(model, builder, obs, state, act, prev_probs)
@@ -274,7 +275,7 @@ def evaluate(checkpoint: Path, cfg: RunConfig, out_dir: Path, record: list[int] 
     metrics: dict[str, float] = {}
     tde: list[np.ndarray] = []
     for k, reading in enumerate(readings):
-        with torch_threads(threads):
+        with torch_threads(threads), kernels.using(cfg.train.matmul):
             rows_k, traces_k = run_episodes(model, world, builder, episodes, cfg.eval, seed=cfg.seed,
                                             record=record if k == 0 else None, bf16=cfg.eval.bf16,
                                             navigator=cfg.navigator.name, tde=tde if k == 0 else None, ids=ids,

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import torch
 
+from .. import kernels
 from ..errors import InputError
 from ..io import atomic_write_json
 from ..progress import step_bar
@@ -173,7 +174,7 @@ def train(cfg: RunConfig, run_dir: Path, log: Log | None = None, resume: bool = 
           progress: OnSteps | None = None) -> TrainResult:
     """Train ``cfg`` into ``run_dir`` (see the module docstring); ``log(metrics, steps)`` per chunk,
     ``progress(steps)`` inside chunks."""
-    with torch_threads(cfg.train.threads):
+    with torch_threads(cfg.train.threads), kernels.using(cfg.train.matmul):
         return _train(cfg, Path(run_dir), log, resume, progress)
 
 
