@@ -31,6 +31,7 @@ evaluation env-steps/s at batch 64. Print ``uptime`` beside the figures: the mac
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -64,6 +65,26 @@ from akgvp.rl.evaluate import run_episodes  # noqa: E402
 from akgvp.rl.sensors import ObservationBuilder  # noqa: E402
 from akgvp.scenes.world import World  # noqa: E402
 from akgvp.seeding import rng  # noqa: E402
+
+try:
+    from akgvp import kernels  # noqa: E402
+
+    if Path(kernels.__file__).parent != Path(akgvp.__file__).parent:  # an editable install's, not TREE's own
+        kernels = None
+except ImportError:  # an older checkout (--ab TREE): every product is torch's own
+    kernels = None
+
+#: Which library computes the fp32 products (``train.matmul``): ``--matmul``, passed on to the
+#: spawned and ``--measure`` processes by this variable.
+MATMUL_ENV = "AKGVP_BENCH_MATMUL"
+
+
+def use_matmul() -> str:
+    """Set this process's product backend as ``--matmul`` asked; returns its name."""
+    if kernels is None:
+        return "torch (this checkout has no akgvp.kernels)"
+    kernels.set_backend(kernels.resolve(os.environ.get(MATMUL_ENV, "auto")))
+    return kernels.active()
 
 #: (f_img channels, f_img side, rollout) of each shape set.
 SHAPES = {"demo": (512, 2, 10), "paper": (2048, 7, 30)}
@@ -102,14 +123,36 @@ def run_cfg(shape: str, envs: int, bf16: bool, device: str = "cpu") -> RunConfig
 
 
 def matmul_gflops(dtype: torch.dtype, device: torch.device, n: int = 1024, reps: int = 10) -> float:
-    a, b = torch.randn(n, n, device=device).to(dtype), torch.randn(n, n, device=device).to(dtype)
-    a @ b
+    """The matmul roof: GFLOP/s of an ``n``-square product, the best of the libraries this
+    process can multiply with (torch's BLAS; on the CPU in fp32 also oneDNN, :mod:`akgvp.kernels`),
+    so that a learner using the faster one is not measured against the slower one's roof."""
+    return max(_product_gflops(dtype, device, n, reps, lib) for lib in _libraries(dtype, device))
+
+
+def _libraries(dtype: torch.dtype, device: torch.device) -> tuple[str, ...]:
+    if device.type != "cpu" or dtype != torch.float32 or not torch.backends.mkldnn.is_available():
+        return ("torch",)
+    return ("torch", "onednn")  # the roof of both, whichever checkout this process imports
+
+
+def _product_gflops(dtype: torch.dtype, device: torch.device, n: int, reps: int, lib: str, rows: int | None = None) -> float:
+    """GFLOP/s of ``(rows or n, n) @ (n, n)`` by ``lib`` (dense operands)."""
+    m = rows or n
+    a, b = torch.randn(m, n, device=device).to(dtype), torch.randn(n, n, device=device).to(dtype)
+    if lib == "onednn":
+        bt = b.t()
+        def f():
+            return torch.ops.mkldnn._linear_pointwise(a, bt, None, "none", [], "")
+    else:
+        def f():
+            return a @ b
+    f()
     _sync(device)
     t = time.perf_counter()
     for _ in range(reps):
-        a @ b
+        f()
     _sync(device)
-    return 2 * n**3 * reps / (time.perf_counter() - t) / 1e9
+    return 2 * m * n * n * reps / (time.perf_counter() - t) / 1e9
 
 
 def _sync(device: torch.device) -> None:
@@ -123,7 +166,7 @@ def gflop_per_step(shape: str, envs: int, taped: bool = True) -> float:
     world, builder, nav = setup(shape)
     learner = Learner(run_cfg(shape, envs, False), world, builder, nav, nav, SharedAdam(nav.parameters()), taped=taped)
     learner.start_chunk(0)
-    with FlopCounterMode(display=False) as fc:
+    with FlopCounterMode(display=False) as fc, (kernels.using("torch") if kernels else contextlib.nullcontext()):  # oneDNN's op is not counted
         n = learner.update()
     return fc.get_total_flops() / n / 1e9
 
@@ -131,6 +174,7 @@ def gflop_per_step(shape: str, envs: int, taped: bool = True) -> float:
 def train_one_process(shape: str, envs: int, steps: int, bf16: bool, threads: int, device: torch.device) -> tuple[float, float]:
     """``(env-steps/s wall, env-steps per CPU-s)`` of the in-process learner (one worker)."""
     torch.set_num_threads(threads)
+    use_matmul()
     world, builder, nav = setup(shape)
     nav.to(device)
     learner = Learner(run_cfg(shape, envs, bf16, str(device)), world, builder, nav, nav, SharedAdam(nav.parameters()))
@@ -144,6 +188,7 @@ def train_one_process(shape: str, envs: int, steps: int, bf16: bool, threads: in
 
 def _hogwild_worker(worker: int, shape: str, envs: int, steps: int, bf16: bool, threads: int, shared, optimizer, counter, barrier, out) -> None:
     torch.set_num_threads(threads)
+    use_matmul()
     world, builder, local = setup(shape)
     local.load_state_dict(shared.state_dict())
     learner = Learner(run_cfg(shape, envs, bf16), world, builder, local, shared, optimizer, worker)
@@ -180,6 +225,7 @@ def train_hogwild(shape: str, envs: int, steps: int, bf16: bool, workers: int, t
 
 def _run_worker(shape: str, envs: int, steps: int, bf16: bool, barrier, out) -> None:
     torch.set_num_threads(1)
+    use_matmul()
     world, builder, nav = setup(shape)
     learner = Learner(run_cfg(shape, envs, bf16), world, builder, nav, nav, SharedAdam(nav.parameters()))
     learner.run_chunk(0, 0, 1)  # warm-up
@@ -199,6 +245,7 @@ def train_side_by_side(shape: str, envs: int, steps: int, bf16: bool, runs: int)
 def eval_speed(shape: str, batch: int, episodes: int, threads: int, device: torch.device, bf16: bool = False) -> tuple[float, float]:
     """``(env-steps/s wall, env-steps per CPU-s)`` of :func:`run_episodes` at ``batch``."""
     torch.set_num_threads(threads)
+    use_matmul()
     world, builder, nav = setup(shape)
     nav.to(device).eval()
     eps = sample_episodes(world.scenes, episodes, 0, "test")
@@ -301,7 +348,7 @@ def measure_one(kind: str, shape: str, steps: int, episodes: int, envs: int) -> 
     else:
         value = eval_speed(shape, 64, episodes, 1, torch.device("cpu"))[0]
     roof_after = matmul_gflops(torch.float32, torch.device("cpu"))
-    return {"value": value, "roof": roof, "roof_after": roof_after, "load": os.getloadavg()[0]}
+    return {"value": value, "roof": roof, "roof_after": roof_after, "load": os.getloadavg()[0], "matmul": use_matmul()}
 
 
 def _run_measure(tree: Path, kind: str, shape: str, args) -> dict:
@@ -327,7 +374,7 @@ def ab(args) -> None:
                 m = _run_measure(trees[side], *f, args)
                 res[f][side].append(m)
                 print(f"  [{r + 1}] {f[1]:5s} {f[0]:4s} {side}: {m['value']:7.0f} env-steps/s   roof {m['roof']:.0f} / {m['roof_after']:.0f} "
-                      f"GFLOP/s   load {m['load']:.1f}", flush=True)
+                      f"GFLOP/s   load {m['load']:.1f}   products: {m.get('matmul', 'torch')}", flush=True)
     gflop = {shape: gflop_per_step(shape, args.envs) for shape in args.shapes}
     ab_table(res, gflop, args)
 
@@ -387,6 +434,8 @@ def main() -> None:
     ap.add_argument("--ab", metavar="TREE", help="A/B against the akgvp package of the checkout TREE (module docstring)")
     ap.add_argument("--repeats", type=int, default=2, help="--ab: alternating repeats of each figure")
     ap.add_argument("--ab-steps", type=int, default=AB_STEPS, help="--ab: training env steps per figure (paper shapes: x3)")
+    ap.add_argument("--matmul", choices=("auto", "torch", "onednn"), default="auto",
+                    help="which library computes the fp32 products (train.matmul; auto: the faster here, timed at start-up)")
     args = ap.parse_args()
     bad = [x for x in args.layouts if not re.fullmatch(r"[1-9]\d*x[1-9]\d*|[1-9]\d*run", x)]
     if bad:
@@ -394,10 +443,19 @@ def main() -> None:
     if args.ab is not None and not (Path(args.ab) / "akgvp" / "__init__.py").is_file():
         ap.error(f"--ab: expected a checkout of the code (a folder holding akgvp/__init__.py), got {args.ab!r}")
     device = resolve_device(args.device, "--device")
+    os.environ[MATMUL_ENV] = args.matmul
     print(f"CPU {cpu_model()}; uptime: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}; "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY')}")
     print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}, {os.cpu_count()} cores, device {device}, "
           f"load avg {os.getloadavg()[0]:.1f}" + (torch.cuda.get_device_name(device) if device.type == "cuda" else ""))
+    if kernels is not None:
+        torch.set_num_threads(1)
+        probe = ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in kernels.probe().items())
+        print(f"fp32 products (--matmul {args.matmul}): {use_matmul()} at 1 thread (the start-up probe: {probe}); "
+              f"roof by library, 1 thread: " + ", ".join(f"{lib} {_product_gflops(torch.float32, torch.device('cpu'), 1024, 10, lib):.0f}"
+                                                         for lib in _libraries(torch.float32, torch.device("cpu"))) + " GFLOP/s; 16 x 2048 @ 2048 x 2048: "
+              + ", ".join(f"{lib} {_product_gflops(torch.float32, torch.device('cpu'), 2048, 50, lib, rows=16):.0f}"
+                          for lib in _libraries(torch.float32, torch.device("cpu"))) + " GFLOP/s")
     if args.ab is not None:
         comp = competitor() if args.compete else None
         try:
