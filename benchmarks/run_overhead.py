@@ -55,7 +55,7 @@ STEPS = (
     ("akgvp.viz.record", "write_recording"),
     ("akgvp.harness.runner", "RunTracker.log_artifact"),
     ("akgvp.harness.runner", "RunTracker.finish"),
-    ("akgvp.harness.runner", "drop_local_copies"),
+    ("akgvp.harness.artifacts", "drop_local_copies"),
     ("akgvp.harness.runner", "link_and_summarize"),
     ("akgvp.harness.cli", "_print_ui_hint"),
 )
