@@ -4,9 +4,9 @@ them faster on this machine.
 torch multiplies fp32 matrices on the CPU with its BLAS (MKL in the x86 wheels), and ships oneDNN
 beside it (``torch.ops.mkldnn._linear_pointwise``, the kernel torch's own compiler emits for
 linear layers). Which is faster depends on the CPU, not on the code: on an AMD EPYC of family 26
-(AVX-512), one thread, MKL multiplies the LSTM's 16-row products (16 x 1312 -> 2048) at
-~40-55 GFLOP/s and oneDNN at ~120 (dense weight) to ~195 (weight packed once) GFLOP/s, large
-products at ~85 against ~200 (``benchmarks/train_speed.py`` prints both). So the choice is made at
+(AVX-512), one thread, oneDNN multiplies about twice as fast as MKL, which does not use the wide
+units there (``benchmarks/train_speed.py`` prints both libraries' rates in its header); on the
+AVX2 EPYC of earlier measurements it did no better than MKL. So the choice is made at
 start-up by timing the two on the learner's shapes (:func:`resolve` with ``auto``), never by the
 CPU's name, and a run's tags say which one computed it (``env.matmul``).
 
@@ -118,8 +118,8 @@ def _onednn(x: Tensor, weight: Tensor, bias: Tensor | None) -> Tensor:
 def _plain(t: Tensor) -> Tensor:
     """``t``, or a contiguous copy where it is neither contiguous nor the transpose of a
     contiguous tensor: oneDNN multiplies an operand with padded rows (a column slice of a weight)
-    by a slow generic kernel, ~1,000x slower (measured: 16 x 2048 @ a 2048 x 512 column slice of a
-    2048 x 1536 weight, 472 ms; contiguous, 0.37 ms)."""
+    by a generic kernel, orders of magnitude slower (a 16-row product with the LSTM's ``W_hh``
+    slice took hundreds of ms, its contiguous copy well under one)."""
     if t.layout != torch.strided or t.dim() != 2 or t.is_contiguous() or t.t().is_contiguous():
         return t
     return t.t().contiguous().t() if t.stride(0) == 1 else t.contiguous()  # copy along the rows it has
