@@ -140,7 +140,9 @@ def linear(x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
     packed = _state["packed"]
     if packed is not None and isinstance(weight, nn.Parameter):
         weight = packed.get(weight)
-    return _onednn(x, weight, bias)
+    if x.dim() == 2:
+        return _onednn(x, weight, bias)
+    return _onednn(x.reshape(-1, x.shape[-1]), weight, bias).view(*x.shape[:-1], -1)  # rows first, as 2-D
 
 
 def mm(a: Tensor, b: Tensor) -> Tensor:

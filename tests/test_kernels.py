@@ -36,6 +36,8 @@ def test_linear_and_mm_are_torchs_products_for_any_strides(backend):
     _close(kernels.mm(a.t(), m.t()), a.t() @ m.t())  # both operands transposed views
     _close(kernels.mm(m[:, :8].t(), a[:24]), m[:, :8].t() @ a[:24])  # column slices
     assert kernels.linear(torch.randn(0, 40), w).shape == (0, 24)
+    xt = torch.randn(40, 16, 3, generator=g).permute(2, 1, 0)  # a 3-D input that is not contiguous
+    _close(kernels.linear(xt, w, b), F.linear(xt, w, b))
 
 
 @pytest.mark.parametrize("backend", BACKENDS, indirect=True)
