@@ -98,3 +98,18 @@ def test_under_onednn_the_recompute_gives_the_taped_loss_and_gradients_and_torch
     with kernels.using("onednn"):
         _assert_same(ref, _rollout_gradients(world, builder, nav, taped=True))
         _assert_same(ref, _rollout_gradients(world, builder, nav, taped=False))
+
+
+@pytest.mark.skipif("onednn" not in BACKENDS, reason="this torch has no oneDNN")
+@pytest.mark.parametrize(("times", "chosen"), [({"torch": 1.0, "onednn": 0.9}, "torch"), ({"torch": 1.0, "onednn": 0.5}, "onednn")])
+def test_auto_takes_onednn_only_when_it_is_clearly_faster(monkeypatch, times, chosen):
+    seen = []
+    monkeypatch.setattr(kernels, "probe", lambda: seen.append(torch.get_num_threads()) or times)
+    kernels._auto.cache_clear()
+    before = torch.get_num_threads()
+    try:
+        assert kernels.resolve("auto", threads=before + 1) == chosen
+        assert seen == [before + 1] and torch.get_num_threads() == before  # probed at the asked count, then restored
+        assert kernels.resolve("auto", threads=before + 1) == chosen and len(seen) == 1  # once per process and count
+    finally:
+        kernels._auto.cache_clear()  # the next resolve probes this machine again
