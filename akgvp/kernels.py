@@ -18,6 +18,9 @@ Only the learner's products go through here: the custom backward passes (the rec
 autograd (acting, validation, evaluation). A product that autograd must differentiate, a tensor off
 the CPU, a non-fp32 tensor or an open autocast block always takes torch's own ``F.linear``, so this
 module can never change a gradient, a device or a dtype.
+
+:func:`torch_threads` (the intra-op thread count of a block) lives here too: the other half of
+how a process computes on the CPU, and what the library probe runs under.
 """
 
 from __future__ import annotations
@@ -60,6 +63,17 @@ def set_backend(name: str) -> None:
 
 
 @contextlib.contextmanager
+def torch_threads(n: int):
+    """Run a block with ``n`` torch intra-op threads, then restore the previous count."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+@contextlib.contextmanager
 def using(spec: str):
     """Run a block with the backend ``spec`` resolves to (:func:`resolve`), then restore."""
     old = _state["backend"]
@@ -84,12 +98,8 @@ def resolve(spec: str, threads: int | None = None) -> str:
 
 @functools.cache
 def _auto(threads: int) -> str:
-    old = torch.get_num_threads()
-    torch.set_num_threads(threads)
-    try:
+    with torch_threads(threads):
         t = probe()
-    finally:
-        torch.set_num_threads(old)
     return "onednn" if t["torch"] >= MARGIN * t["onednn"] else "torch"
 
 

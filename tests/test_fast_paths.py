@@ -175,7 +175,7 @@ def test_busy_cpus_counts_runnable_tasks_of_others_not_niced_above_us(tmp_path):
 
 def test_evaluation_rows_do_not_depend_on_the_thread_count():
     from akgvp.envs.episodes import sample_episodes
-    from akgvp.rl.a3c import torch_threads
+    from akgvp.kernels import torch_threads
     from akgvp.rl.config import EvalConfig
     from akgvp.rl.evaluate import run_episodes
 

@@ -135,17 +135,6 @@ def chunk_seed(seed: int, worker: int, chunk: int) -> int:
     return int(rng(seed, "a3c", worker, chunk).integers(2**31 - 1))
 
 
-@contextlib.contextmanager
-def torch_threads(n: int):
-    """Run a block with ``n`` torch intra-op threads, then restore the previous count."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
-
-
 def pull_weights(local: torch.nn.Module, shared: torch.nn.Module) -> None:
     """Copy ``shared``'s parameters and buffers into ``local`` (same architecture) in one
     multi-tensor copy: what ``local.load_state_dict(shared.state_dict())`` does, without building

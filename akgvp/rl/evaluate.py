@@ -37,8 +37,8 @@ from ..envs.metrics import behaviour, proximity_summary, summarize
 from ..envs.trace import EpisodeTrace
 from ..envs.vec import VecObjectNav, step_states
 from ..io import atomic_write_bytes, atomic_write_json
+from ..kernels import torch_threads
 from ..seeding import rng
-from .a3c import torch_threads
 from .checkpoint import load_checkpoint, load_model_state
 from .config import EvalConfig, RunConfig
 from .device import autocast, model_device, resolve_device, to_device

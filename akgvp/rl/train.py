@@ -29,9 +29,10 @@ import torch
 from .. import kernels
 from ..errors import InputError
 from ..io import atomic_write_json
+from ..kernels import torch_threads
 from ..progress import step_bar
 from ..seeding import seed_everything
-from .a3c import Learner, SharedAdam, torch_threads, worker_main
+from .a3c import Learner, SharedAdam, worker_main
 from .checkpoint import load_checkpoint, load_model_state, save_checkpoint, set_rng_states
 from .config import RunConfig
 from .context import open_episodes, open_training, validation_split
