@@ -83,7 +83,11 @@ def use_matmul() -> str:
     """Set this process's product backend as ``--matmul`` asked; returns its name."""
     if kernels is None:
         return "torch (this checkout has no akgvp.kernels)"
-    kernels.set_backend(kernels.resolve(os.environ.get(MATMUL_ENV, "auto")))
+    spec = os.environ.get(MATMUL_ENV, "auto")
+    try:
+        kernels.set_backend(kernels.resolve(spec))
+    except ValueError:
+        raise SystemExit(f"{MATMUL_ENV}: expected auto, torch or onednn, got {spec!r}") from None
     return kernels.active()
 
 #: (f_img channels, f_img side, rollout) of each shape set.
