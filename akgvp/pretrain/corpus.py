@@ -229,10 +229,33 @@ def held_out_per_type(per_type: int) -> int:
     return max(1, per_type // 10) if per_type > 1 else 0
 
 
+#: Held-out positives a category needs in the covering split's score (``min(positives, this)``):
+#: enough frames for an AP and a threshold to mean something.
+COVER_POSITIVES = 20
+
+
+def covering_held_out(counts: np.ndarray, k: int, enough: int = COVER_POSITIVES) -> tuple[int, ...]:
+    """The ``k`` scenes (rows of ``counts (S, 22)``: near-positive frames per scene and category)
+    whose frames give the held-out set the most positives of every category, each counted up to
+    ``enough`` (``sum_c min(positives_c, enough)``), so a rare category gets held-out frames
+    before a common one gets more; ties go to the latest scenes (when the last ``k`` already
+    cover every category, the split is the "last" one). Every k-subset is scored (30 scenes,
+    k = 3: 4,060 subsets)."""
+    from itertools import combinations
+
+    combos = np.array(list(combinations(range(len(counts)), k)), dtype=np.int64)
+    if combos.size == 0:
+        return ()
+    score = np.minimum(counts[combos].sum(1), enough).sum(1)  # (n_combos,)
+    best = np.flatnonzero(score == score.max())
+    return tuple(int(i) for i in max(combos[best].tolist(), key=lambda c: sorted(c, reverse=True)))
+
+
 def _manifest(profile, seed: int, size: int, names: list[str], nav: set[str], frames: str) -> dict:
     return {"kind": "akgvp-pretraining-corpus", "version": VERSION, "profile": profile.name, "seed": seed,
             "size": size, "frames": frames, "grid_size": CORPUS_GRID, "scenes": names,
             "held_out_per_type": held_out_per_type(len(names) // len(ROOM_TYPES)),
+            "held_out": "cover" if frames == DETECTOR_FRAMES else "last",
             "navigation_scenes_excluded": sorted(nav), "min_area": MIN_AREA,
             "labels": {"area": "share of frame pixels per category (renderer ray hits, any distance)",
                        "in_view": f"area >= {MIN_AREA}", "near": "contract visibility (1.5 m)",
@@ -297,14 +320,25 @@ class Corpus:
         return f"{self.manifest['profile']}-{prefix}{self.manifest['size']}px"
 
     def split(self, held_out_per_type: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Frame indices ``(train, val)``: the last ``held_out_per_type`` scenes of each room type
-        (default: the manifest's, else 1) are the validation scenes (thresholds, early checks),
-        never trained on."""
+        """Frame indices ``(train, val)``: ``held_out_per_type`` scenes of each room type (default:
+        the manifest's, else 1) are the validation scenes (thresholds, early checks), never
+        trained on. Which ones, the manifest's ``held_out``: ``last`` (the last of each type; the
+        encoders' corpora and corpora written before the key) or ``cover`` (the detector's:
+        :func:`covering_held_out` on the near labels, so every category a room type holds has
+        held-out frames to set its threshold on)."""
         names = self.manifest["scenes"]
         per_type = len(names) // len(ROOM_TYPES)
         if held_out_per_type is None:
             held_out_per_type = int(self.manifest.get("held_out_per_type", 1))
-        val_scenes = [i for i in range(len(names)) if i % per_type >= per_type - held_out_per_type] if per_type > 1 else []
+        if per_type <= 1 or held_out_per_type <= 0:
+            val_scenes = []
+        elif self.manifest.get("held_out", "last") == "cover":
+            counts = np.zeros((len(names), len(CATEGORIES)), np.int64)
+            np.add.at(counts, self.scene.astype(np.int64), self.near.astype(np.int64))
+            val_scenes = [t * per_type + i for t in range(len(names) // per_type)
+                          for i in covering_held_out(counts[t * per_type:(t + 1) * per_type], held_out_per_type)]
+        else:
+            val_scenes = [i for i in range(len(names)) if i % per_type >= per_type - held_out_per_type]
         is_val = np.isin(self.scene, val_scenes)
         return np.flatnonzero(~is_val), np.flatnonzero(is_val)
 
@@ -319,6 +353,8 @@ def load_corpus(path: Path) -> Corpus:
     mfile = path / "manifest.json"
     expect_path(mfile, "corpus", "file", "a pre-training corpus (run `akgvp corpus build`)")
     manifest = read_json(mfile, "a corpus manifest")
+    if manifest.get("held_out", "last") not in ("last", "cover"):
+        raise InputError(mfile, "held_out", "'last' or 'cover'", manifest.get("held_out"))
     files = [path / "scenes" / f"{name}.npz" for name in manifest.get("scenes", [])]
     if not files:
         raise InputError(mfile, "scenes", "at least one corpus scene", manifest.get("scenes"))
