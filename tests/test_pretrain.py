@@ -191,7 +191,8 @@ def test_detector_corpus_holds_frames_rendered_at_its_side_and_their_labels(tiny
 
     d, c = tiny_det_corpus, tiny_corpus
     assert d.frames.shape[1:] == (DET_SIZE, DET_SIZE, 3) and d.name == "tiny-det96px" and c.name == "tiny-64px"
-    assert len(d.manifest["scenes"]) == 8 and len(d.split()[1]) > 0  # the last scene of each type held out
+    assert len(d.manifest["scenes"]) == 8 and len(d.split()[1]) > 0  # one scene of each type held out
+    assert d.manifest["held_out"] == "cover" and c.manifest["held_out"] == "last"
     name = d.manifest["scenes"][0]
     geom, _, positions, *_ = layout(name, get_profile("tiny"), 0)
     geom = Geometry.from_json(geom.to_json())  # the geometry a scene stores
@@ -241,6 +242,48 @@ def test_fpn_detector_and_repeat_factor_sampling(tiny_det_corpus, tmp_path):
         from akgvp.pretrain.detector import train_detector
 
         train_detector(tiny_det_corpus, tmp_path / "d.pt", "tiny", LoopConfig(**CFG), DetectorSpec(input_size=64))
+
+
+def test_the_covering_split_holds_out_frames_of_every_category():
+    """covering_held_out scores k-subsets by sum_c min(positives, enough), ties to the latest
+    scenes; a corpus whose manifest says ``cover`` holds those scenes out, ``last`` the last ones."""
+    from akgvp.pretrain.corpus import Corpus, covering_held_out
+
+    counts = np.zeros((5, 22), np.int64)
+    counts[:, 0] = 50          # a common category in every scene
+    counts[1, 1] = 30          # a rare one in scene 1 only
+    counts[3, 2] = 10          # another in scene 3 only
+    assert covering_held_out(counts, 1) == (1,)
+    assert covering_held_out(counts, 2) == (1, 3)
+    assert covering_held_out(counts[:, :1], 2) == (3, 4)  # all tie: the last ones
+    per_type = 5
+    scene = np.repeat(np.arange(per_type * 4), 2).astype(np.int16)  # 4 room types x 5 scenes x 2 frames
+    near = np.zeros((len(scene), 22), bool)
+    near[:, 0] = True
+    near[scene == 1, 1] = True
+    names = [f"s{i}" for i in range(per_type * 4)]
+    corpus = Corpus(Path("."), {"scenes": names, "held_out_per_type": 1, "held_out": "cover"}, *[None] * 3, near, None, None, scene)
+    held = set(scene[corpus.split()[1]].tolist())
+    assert held == {1, 9, 14, 19}
+    corpus.manifest["held_out"] = "last"
+    assert set(scene[corpus.split()[1]].tolist()) == {4, 9, 14, 19}
+
+
+def test_fbeta_thresholds_trade_recall_for_precision():
+    """On a hand-made category the F1 and F0.5 thresholds are the grid points worked out by hand;
+    a category without positives keeps the default."""
+    from akgvp.pretrain.detector import fbeta_thresholds
+
+    # 10 positives: 6 at 0.9, 4 at 0.3; 10 negatives: 1 at 0.9, 6 at 0.3, 3 at 0.1.
+    conf = np.zeros((20, 2), np.float32)
+    conf[:, 0] = [0.9] * 6 + [0.3] * 4 + [0.9] * 1 + [0.3] * 6 + [0.1] * 3
+    labels = np.zeros((20, 2), bool)
+    labels[:10, 0] = True
+    # t in (0.1, 0.3]: P 10/17, R 1 -> F1 0.741, F0.5 0.641; t in (0.3, 0.9]: P 6/7, R 0.6 -> F1 0.706, F0.5 0.790
+    t1, t05 = fbeta_thresholds(conf, labels, 1.0), fbeta_thresholds(conf, labels, 0.5)
+    assert t1[0] == pytest.approx(0.15) and t05[0] == pytest.approx(0.35)
+    assert t1[1] == t05[1] == 0.5
+    assert fbeta_thresholds(conf, labels, 0.5, default=0.7)[1] == pytest.approx(0.7)
 
 
 def test_an_imagenet_init_starts_the_trunk_from_the_encoder_file(tiny_corpus, tiny_det_corpus, tiny_detector, tiny_corpus_base,

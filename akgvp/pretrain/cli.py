@@ -24,12 +24,13 @@ WEIGHT_NAMES = {"clip": "clip-rn50", "imagenet": "imagenet-rn50", "detector": "d
 def detector_spec(profile: str, size: int | None = None):
     """The learned detector of ``profile`` (:class:`~.detector.DetectorSpec`), reading frames of
     side ``size`` (default: the profile's): the demo's network, side, sampling and start chosen on
-    the corpus's held-out scenes' mean AP (docs/encoders.md), the tiny profile's the same;
-    paper-size: at its 224 px, from a random start (its ImageNet encoder is the full RN50, not the
-    detector's trunk)."""
+    the corpus's held-out scenes' mean AP (docs/encoders.md), its thresholds at max F0.5 (chosen on
+    the validation episodes of AKGVP (Base) and (CI) against F1: docs/encoders.md), the tiny
+    profile's the same; paper-size: at its 224 px, from a random start (its ImageNet encoder is the
+    full RN50, not the detector's trunk)."""
     from .detector import DetectorSpec
 
-    demo = DetectorSpec(input_size=64, stem="resnet", head="fpn", sampling="repeat-factor", init="imagenet")
+    demo = DetectorSpec(input_size=64, stem="resnet", head="fpn", sampling="repeat-factor", init="imagenet", threshold_beta=0.5)
     spec = {"tiny": demo, "demo": demo}.get(profile, demo.model_copy(update={"input_size": 224, "init": "random"}))
     return spec if size is None else DetectorSpec.model_validate({**spec.model_dump(), "input_size": size})
 

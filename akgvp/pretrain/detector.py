@@ -23,8 +23,8 @@ What the network looks like is a :class:`DetectorSpec`, stored in the weights fi
   ResNet at the tiny scale, trained on the same corpus), as the papers' detectors start from
   ImageNet.
 
-Per category the operating threshold maximises F1 on the corpus's held-out scenes (never the
-navigation scenes). ``Obs.visible`` = confidence >= threshold; the confidences of every state of
+Per category the operating threshold maximises the F-measure (``threshold_beta``: 1 = F1) on the
+corpus's held-out scenes (never the navigation scenes). ``Obs.visible`` = confidence >= threshold; the confidences of every state of
 a world are computed once and cached (``<data>/<world>/<profile>/detections/<det-tag>/``, the
 ``detections`` stage: :mod:`.detections`).
 """
@@ -69,6 +69,7 @@ class DetectorSpec(BaseModel):
     loss: Literal["bce", "focal"] = Field("bce", description="bce: BCEWithLogits; focal: torchvision's sigmoid_focal_loss (alpha 0.25, gamma 2).")
     sampling: Literal["uniform", "repeat-factor"] = Field("uniform", description="uniform frames, or LVIS repeat-factor sampling on the near labels (rare categories drawn more often).")
     repeat_threshold: float = Field(0.1, gt=0, le=1, description="t of repeat-factor sampling: categories near in fewer than t of the frames are oversampled by sqrt(t / f).")
+    threshold_beta: float = Field(1.0, gt=0, le=4, description="beta of the F-measure each category's operating threshold maximises on the corpus's held-out scenes: 1 = F1; < 1 weighs precision more (a false report ends a navigation episode by a blind Done; a missed one only delays it).")
 
     def describe(self) -> str:
         head = "global pool + fc" if self.head == "pool" else f"FPN({self.fpn_channels}) over layer{list(self.levels)}, max over cells"
@@ -152,18 +153,21 @@ def fold_batchnorm(net: nn.Module) -> nn.Module:
     return net
 
 
-def f1_thresholds(conf: np.ndarray, labels: np.ndarray, default: float = 0.5) -> np.ndarray:
-    """``(22,)`` per-category threshold maximising F1 of ``conf >= t`` (``default`` without positives)."""
+def fbeta_thresholds(conf: np.ndarray, labels: np.ndarray, beta: float = 1.0, default: float = 0.5) -> np.ndarray:
+    """``(22,)`` per-category threshold t on the grid 0.05, 0.10, ..., 0.95 maximising
+    ``F_beta = (1 + beta^2) P R / (beta^2 P + R)`` of ``conf (N, 22) >= t`` against ``labels (N, 22)``
+    (the lowest such t on ties; ``default`` for a category without positives)."""
     grid = np.linspace(0.05, 0.95, 19)
     out = np.full(conf.shape[1], default, np.float32)
+    b2 = beta * beta
     for k in range(conf.shape[1]):
         y = labels[:, k].astype(bool)
         if y.sum() == 0:
             continue
         pred = conf[:, k][:, None] >= grid[None]
         tp = (pred & y[:, None]).sum(0)
-        f1 = 2 * tp / np.maximum(pred.sum(0) + y.sum(), 1)
-        out[k] = grid[int(f1.argmax())]
+        f = (1 + b2) * tp / np.maximum(b2 * y.sum() + pred.sum(0), 1)  # = (1+b2) P R / (b2 P + R)
+        out[k] = grid[int(f.argmax())]
     return out
 
 
@@ -205,7 +209,7 @@ def fit_detector(corpus, spec: DetectorSpec, cfg, out, desc: str, progress: bool
                  train_idx: np.ndarray | None = None, init_weights: str | Path | None = None) -> tuple[DetectorNet, dict]:
     """Train a :class:`DetectorNet` of ``spec`` on the corpus's training scenes (or the frames
     ``train_idx`` among them), its trunk from ``init_weights`` when ``spec.init`` is imagenet;
-    ``(net, info)`` with its F1 thresholds on the held-out scenes and the loop's losses and seconds."""
+    ``(net, info)`` with its F-beta thresholds (``spec.threshold_beta``) on the held-out scenes and the loop's losses and seconds."""
     from . import loop
 
     if int(corpus.manifest["size"]) != spec.input_size:
@@ -232,7 +236,7 @@ def fit_detector(corpus, spec: DetectorSpec, cfg, out, desc: str, progress: bool
     res = loop.run(out, model, cfg, step_loss, desc=desc, progress=progress)
     after = loop.held_out_loss(batch_loss, model, train_idx, val_idx, cfg)
     pool = val_idx if len(val_idx) else train_idx
-    thresholds = f1_thresholds(model.confidences(corpus.frames[pool]), corpus.near[pool])
+    thresholds = fbeta_thresholds(model.confidences(corpus.frames[pool]), corpus.near[pool], spec.threshold_beta)
     return model, {"thresholds": thresholds, "init_sha256": init_sha, "eval_loss_before": before, "eval_loss_after": after, "result": res}
 
 
@@ -249,7 +253,7 @@ def train_detector(corpus, out, scale: str, cfg, spec: DetectorSpec | None = Non
     meta = {"kind": "detector", "arch": spec.describe(), "spec": spec.model_dump(mode="json"), "input_size": model.input_size,
             "corpus": corpus.name, "init_sha256": info["init_sha256"], "steps": cfg.steps, "batch": cfg.batch, "lr": cfg.lr, "seed": cfg.seed,
             "loss": f"{spec.loss} (near + in_view)", "thresholds": [float(t) for t in info["thresholds"]],
-            "threshold_rule": "max F1 on the corpus's held-out scenes",
+            "threshold_rule": f"max F{spec.threshold_beta:g} on the corpus's held-out scenes",
             "eval_loss_before": info["eval_loss_before"], "eval_loss_after": info["eval_loss_after"], "seconds": res.seconds,
             "resumed_at": res.resumed_at, "threads": res.threads, "train_loss_first": res.losses[0] if res.losses else None,
             "train_loss_last": res.losses[-1] if res.losses else None}
