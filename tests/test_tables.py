@@ -82,6 +82,14 @@ def logged(tmp_path_factory):
     return spec, jobs, uri
 
 
+def test_the_header_names_the_detector_file_and_its_threshold_rule():
+    runs = pd.DataFrame({f"tags.{T.TAG}detector_stamp": ["learned detector demo-det64px, 800 steps, sha 1f235e9c0c30"] * 2,
+                         f"tags.{T.TAG}detector_thresholds": ["max F0.5 on the corpus's held-out scenes"] * 2})
+    assert T._detector_files(runs) == ("; file: learned detector demo-det64px, 800 steps, sha 1f235e9c0c30; "
+                                       "thresholds: max F0.5 on the corpus's held-out scenes")
+    assert T._detector_files(pd.DataFrame({"x": [1]})) == ""  # oracle / none: no file
+
+
 def test_table_cells_from_runs(logged):
     spec, jobs, uri = logged
     t = T.build(spec, jobs, uri)
@@ -98,7 +106,7 @@ def test_table_cells_from_runs(logged):
     assert t.provenance["runs"] == "4 finished of 33 expected"  # the demo-profile run is not ours
     # the header names the detector most rows read, and the upper-bound row that reads the oracle
     assert t.provenance["detector"].startswith("learned (pre-trained in-world")
-    assert t.provenance["detector"].endswith("; the oracle (ground truth) in 'AKGVP (CI), oracle detector'")
+    assert "; the oracle (ground truth) in 'AKGVP (CI), oracle detector'; file: unreadable: " in t.provenance["detector"]
     walker = rows.loc["Random walk + Done gate [diagnostic, ours]"]  # labelled as ours, no reference
     assert walker["SR paper"] == "" and "Random walk + Done gate" in t.provenance["diagnostics"]
     assert "RANDOM-INIT" in t.provenance["weights"] and t.provenance["profile"] == "tiny"

@@ -248,7 +248,9 @@ def provenance_tags(job: RunJob) -> dict[str, str]:
         from ..rl.context import learned_detector
 
         try:
-            tags[TAG + "detector_stamp"] = learned_detector(cfg).stamp
+            det = learned_detector(cfg)
+            tags[TAG + "detector_stamp"] = det.stamp
+            tags[TAG + "detector_thresholds"] = det.meta.get("threshold_rule", "not recorded")
         except InputError as e:
             tags[TAG + "detector_stamp"] = f"unreadable: {e}"[:250]
     return tags

@@ -176,6 +176,14 @@ def _reused(runs: pd.DataFrame) -> str:
     return f"; {len(sub)} reused from family {fams} (same RunConfig x seed and data: {rows})"
 
 
+def _detector_files(runs: pd.DataFrame) -> str:
+    """``; file: <stamp>; thresholds: <rule>`` of the learned detector the runs read (none: '')."""
+    stamps, rules = _distinct(runs, "detector_stamp"), _distinct(runs, "detector_thresholds")
+    if stamps in ("", "—"):
+        return ""
+    return f"; file: {stamps}" + ("" if rules in ("", "—") else f"; thresholds: {rules}")
+
+
 def _environment(runs: pd.DataFrame) -> str:
     """The CPU / ISA / torch / BLAS / dtypes of the runs; MIXED when they differ."""
     keys = ("env.cpu", "env.isa", "env.torch", "env.blas", "env.matmul", "data.features.compute", "env.dtypes")
@@ -196,7 +204,7 @@ def provenance(spec: ExperimentSpec, jobs: list[RunJob], runs: pd.DataFrame) -> 
         "weights": weights + (f"  ** {RANDOM_INIT_WARNING} **" if "random-init" in weights else ""),
         "budget": " / ".join(f"{b:,}" for b in budgets) + " training env steps per run (per row in 'Steps')",
         "encoder": ", ".join(sorted({f"{j.cfg.encoder.name} ({j.cfg.encoder.resolved_scale(j.cfg.profile)} scale)" for j in jobs})),
-        "detector": detector_line(jobs),
+        "detector": detector_line(jobs) + _detector_files(runs),
         "seeds": ", ".join(str(s) for s in spec.seeds), "commit": _distinct(runs, "git_commit"),
         "runs": f"{len(runs)} finished of {len(jobs)} expected" + _reused(runs),
         "compute": _environment(runs),
