@@ -46,6 +46,7 @@ stages:
       deps:
         - data/${world}/${profile}/corpus
         - ${item.code}
+        - akgvp/pretrain/cli.py      # its steps and lr
       outs:
         - data/${world}/${profile}/pretrained/${item.file}
         - data/${world}/${profile}/pretrained/${item.file}.stamp.json
@@ -58,6 +59,7 @@ stages:
       - data/${world}/${profile}/corpus
       - data/${world}/${profile}/pretrained/imagenet-rn50${tag_suffix}.pt
       - akgvp/pretrain/detector.py
+      - akgvp/pretrain/cli.py        # the profile's DetectorSpec (detector_spec), steps and lr
     outs:
       - data/${world}/${profile}/pretrained/detector.pt
       - data/${world}/${profile}/pretrained/detector.pt.stamp.json

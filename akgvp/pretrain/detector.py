@@ -24,8 +24,8 @@ What the network looks like is a :class:`DetectorSpec`, stored in the weights fi
   ImageNet.
 
 Per category the operating threshold maximises the F-measure (``threshold_beta``: 1 = F1) on the
-corpus's held-out scenes (never the navigation scenes). ``Obs.visible`` = confidence >= threshold; the confidences of every state of
-a world are computed once and cached (``<data>/<world>/<profile>/detections/<det-tag>/``, the
+corpus's held-out scenes (never the navigation scenes). ``Obs.visible`` = confidence >= threshold;
+the confidences of every state of a world are computed once and cached (``<data>/<world>/<profile>/detections/<det-tag>/``, the
 ``detections`` stage: :mod:`.detections`).
 """
 
@@ -209,7 +209,8 @@ def fit_detector(corpus, spec: DetectorSpec, cfg, out, desc: str, progress: bool
                  train_idx: np.ndarray | None = None, init_weights: str | Path | None = None) -> tuple[DetectorNet, dict]:
     """Train a :class:`DetectorNet` of ``spec`` on the corpus's training scenes (or the frames
     ``train_idx`` among them), its trunk from ``init_weights`` when ``spec.init`` is imagenet;
-    ``(net, info)`` with its F-beta thresholds (``spec.threshold_beta``) on the held-out scenes and the loop's losses and seconds."""
+    ``(net, info)`` with its F-beta thresholds (``spec.threshold_beta``) on the held-out scenes and
+    the loop's losses and seconds."""
     from . import loop
 
     if int(corpus.manifest["size"]) != spec.input_size:
