@@ -410,6 +410,10 @@ def test_learned_detector_fills_obs_visible(tiny_detector, tiny_world_root):
 def test_missing_corpus_and_corrupt_checkpoint_name_the_file(tmp_path, capsys):
     with pytest.raises(InputError, match="manifest.json"):
         load_corpus(tmp_path / "nope")
+    (tmp_path / "odd").mkdir()
+    (tmp_path / "odd" / "manifest.json").write_text('{"scenes": ["s"], "held_out": "random"}')
+    with pytest.raises(InputError, match=r"manifest.json.*held_out.*'last' or 'cover'"):
+        load_corpus(tmp_path / "odd")
     rc = main(["pretrain", "clip", "--profile", "tiny", "--data-root", str(tmp_path)])
     assert rc == 2 and "manifest.json" in capsys.readouterr().err
     bad = tmp_path / "detector.pt"
